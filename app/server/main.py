@@ -1,0 +1,53 @@
+"""Builds the FastAPI application; nothing else happens here.
+
+Each resource has its own router module under ``app/server/routes/``. A route module exposes
+``router`` and may expose ``async def startup(app)`` / ``async def shutdown(app)`` for the
+state it owns (the game sessions, the learner supervisor, ...); they run in list order on
+start and in reverse order on stop. Shared per-request dependencies live in ``deps.py``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+
+from app import __version__
+from app.settings import Settings
+
+ROUTE_MODULES = [
+    "app.server.routes.health",
+]
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings.from_env()
+    modules = [importlib.import_module(name) for name in ROUTE_MODULES]
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        from app.storage.pool import Pool
+
+        settings.data_dir.mkdir(parents=True, exist_ok=True)
+        app.state.pool = Pool.from_url(settings.database_url)
+        app.state.pool.upgrade()
+        app.state.pool.abort_open_episodes()
+        started = []
+        try:
+            for module in modules:
+                if hasattr(module, "startup"):
+                    await module.startup(app)
+                started.append(module)
+            yield
+        finally:
+            for module in reversed(started):
+                if hasattr(module, "shutdown"):
+                    await module.shutdown(app)
+            app.state.pool.close()
+
+    app = FastAPI(title="navcoach", version=__version__, lifespan=lifespan)
+    app.state.settings = settings
+    for module in modules:
+        app.include_router(module.router)
+    return app
