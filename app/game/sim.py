@@ -1,0 +1,161 @@
+"""The pybullet side of the world: one DIRECT client per simulator, stepped only on demand.
+
+Physics never runs between control steps, and every reset rebuilds the world from scratch
+(``resetSimulation``), so no solver cache survives from one episode to the next: a seed and
+a sequence of actions give the same trajectory bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+from app.game.config import ConfigError, EnvConfig
+from app.game.laser import Laser
+from app.game.worlds import Obstacle, World
+
+ROBOT_URDF = Path(__file__).with_name("assets") / "robot.urdf"
+WHEEL_JOINTS = ("wheel_left_joint", "wheel_right_joint")
+GRAVITY = -9.81
+URDF_MATCH_TOLERANCE = 1e-6
+"""How closely robot.urdf's wheel geometry must match RobotConfig (m)."""
+
+
+@dataclass
+class StepTimes:
+    """Seconds spent in pybullet stepping and in the laser, summed since the last reset."""
+
+    physics: float = 0.0
+    laser: float = 0.0
+
+    def clear(self) -> None:
+        self.physics = self.laser = 0.0
+
+
+class Simulator:
+    """A world, a robot and a laser in their own pybullet client."""
+
+    def __init__(self, world: World, config: EnvConfig) -> None:
+        self.world = world
+        self.config = config
+        self.laser = Laser(config.laser)
+        self.client = BulletClient(connection_mode=pybullet.DIRECT)
+        self.times = StepTimes()
+        self.robot = -1
+        self.solid_ids: frozenset[int] = frozenset()
+        half_sep = config.robot.wheel_separation / 2
+        self._wheel_factor = (1.0 / config.robot.wheel_radius, half_sep / config.robot.wheel_radius)
+
+    def build(self, start: tuple[float, float, float]) -> None:
+        """Rebuild the whole world with the robot resting at ``start`` (x, y, yaw)."""
+        c = self.client
+        c.resetSimulation()
+        c.setGravity(0, 0, GRAVITY)
+        c.setPhysicsEngineParameter(
+            fixedTimeStep=1.0 / self.config.physics_hz,
+            numSolverIterations=self.config.solver_iterations,
+            numSubSteps=0,
+            deterministicOverlappingPairs=1,
+        )
+        plane = c.createCollisionShape(pybullet.GEOM_PLANE)
+        c.createMultiBody(baseMass=0, baseCollisionShapeIndex=plane)
+        self.solid_ids = frozenset(self._add_solid(s) for s in self.world.solids)
+        x, y, yaw = start
+        self.robot = c.loadURDF(
+            str(ROBOT_URDF),
+            basePosition=[x, y, self.config.robot.wheel_radius],
+            baseOrientation=c.getQuaternionFromEuler([0, 0, yaw]),
+        )
+        self._wheels = self._wheel_indices()
+        # Velocity motors are on by default in pybullet; zero them so the robot starts still.
+        self.drive(0.0, 0.0)
+        self.times.clear()
+
+    def _add_solid(self, solid: Obstacle) -> int:
+        c = self.client
+        if solid.shape == "box":
+            half = [v / 2 for v in solid.size]  # type: ignore[union-attr]
+            shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+        elif solid.shape == "cylinder":
+            shape = c.createCollisionShape(
+                pybullet.GEOM_CYLINDER, radius=solid.radius, height=solid.height
+            )
+        else:
+            shape = c.createCollisionShape(pybullet.GEOM_SPHERE, radius=solid.radius)
+        return c.createMultiBody(
+            baseMass=0,
+            baseCollisionShapeIndex=shape,
+            basePosition=list(solid.position),
+            baseOrientation=c.getQuaternionFromEuler([0, 0, solid.yaw]),
+        )
+
+    def _wheel_indices(self) -> list[int]:
+        """Find the wheel joints and check robot.urdf against RobotConfig's kinematics."""
+        c = self.client
+        by_name = {}
+        for j in range(c.getNumJoints(self.robot)):
+            info = c.getJointInfo(self.robot, j)
+            by_name[info[1].decode()] = (j, info[14])
+        wheels = [by_name[name][0] for name in WHEEL_JOINTS]
+        separation = abs(by_name[WHEEL_JOINTS[0]][1][1] - by_name[WHEEL_JOINTS[1]][1][1])
+        radius = c.getCollisionShapeData(self.robot, wheels[0])[0][3][0]
+        robot = self.config.robot
+        for field, urdf, configured in (
+            ("wheel_separation", separation, robot.wheel_separation),
+            ("wheel_radius", radius, robot.wheel_radius),
+        ):
+            if abs(urdf - configured) > URDF_MATCH_TOLERANCE:
+                raise ConfigError(
+                    f"robot.{field} is {configured} but {ROBOT_URDF.name} has {urdf:.4f}"
+                )
+        return wheels
+
+    def drive(self, v: float, w: float) -> None:
+        """Set the wheel velocity motors for a body speed ``v`` (m/s) and turn rate ``w`` (rad/s)."""
+        inv_r, half_sep_over_r = self._wheel_factor
+        left = v * inv_r - w * half_sep_over_r
+        right = v * inv_r + w * half_sep_over_r
+        torque = self.config.robot.wheel_max_torque
+        self.client.setJointMotorControlArray(
+            self.robot,
+            self._wheels,
+            pybullet.VELOCITY_CONTROL,
+            targetVelocities=[left, right],
+            forces=[torque, torque],
+        )
+
+    def advance(self) -> None:
+        """Run the physics substeps of one control step."""
+        t0 = time.perf_counter()
+        step = self.client.stepSimulation
+        for _ in range(self.config.substeps):
+            step()
+        self.times.physics += time.perf_counter() - t0
+
+    def pose(self) -> tuple[float, float, float]:
+        """Robot (x, y, yaw) in the ground plane."""
+        (x, y, _), (qx, qy, qz, qw) = self.client.getBasePositionAndOrientation(self.robot)
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        return x, y, yaw
+
+    def scan(self, pose: tuple[float, float, float]):
+        """True laser ranges and hit mask at ``pose`` (see ``Laser.cast``)."""
+        t0 = time.perf_counter()
+        out = self.laser.cast(self.client, *pose)
+        self.times.laser += time.perf_counter() - t0
+        return out
+
+    def touching(self) -> bool:
+        """Whether the robot body is in contact with an obstacle or wall."""
+        solids = self.solid_ids
+        return any(p[2] in solids for p in self.client.getContactPoints(bodyA=self.robot))
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.disconnect()
+            self.client = None  # type: ignore[assignment]
