@@ -1,0 +1,156 @@
+"""The pool's tables as SQLAlchemy models: the one description that the migrations must match.
+
+Arrays (observations, actions) are float32 bytes in one column each rather than 60 numeric
+columns: a transition row stays about 250 bytes and decodes with a single ``np.frombuffer``.
+The schema is created and changed only by the Alembic migrations in ``migrations/``; a test
+checks that they agree with these models.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    Boolean,
+    CheckConstraint,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    MetaData,
+    String,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+NAME_MAX = 32
+"""Longest display name a player may choose, after trimming."""
+
+SOURCES = ("human", "scripted", "agent", "eval")
+"""Who produced an episode: a player, the scripted demonstrator, self-play, or an evaluation."""
+DEMO_SOURCES = ("human", "scripted")
+"""Sources whose steps the learner keeps as permanent demonstrations."""
+OUTCOMES = ("arrived", "collided", "timeout", "aborted")
+RUN_STATUSES = ("starting", "running", "finished", "stopped", "failed")
+
+# Row ids of the transition table are the tailing watermark, so they must be 64-bit on
+# PostgreSQL and the rowid alias on SQLite (where only INTEGER PRIMARY KEY is one).
+BigId = BigInteger().with_variant(Integer, "sqlite")
+
+NAMING = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+def _in(column: str, values: tuple[str, ...]) -> str:
+    return f"{column} IN ({', '.join(repr(v) for v in values)})"
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING)
+
+
+class PlayerRow(Base):
+    __tablename__ = "players"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(NAME_MAX))
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    """SHA-256 hex of the player's secret token; the token itself is never stored."""
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+    last_seen_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+
+
+class RunRow(Base):
+    __tablename__ = "training_runs"
+    __table_args__ = (CheckConstraint(_in("status", RUN_STATUSES), name="status"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    world: Mapped[str] = mapped_column(String(64))
+    preset: Mapped[str] = mapped_column(String(32))
+    config: Mapped[dict] = mapped_column(JSON)
+    status: Mapped[str] = mapped_column(String(16))
+    step: Mapped[int] = mapped_column(BigInteger, default=0)
+    message: Mapped[str | None] = mapped_column(String(500))
+    pid: Mapped[int | None] = mapped_column(Integer)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+    heartbeat_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+
+
+class EpisodeRow(Base):
+    __tablename__ = "episodes"
+    __table_args__ = (
+        CheckConstraint(_in("source", SOURCES), name="source"),
+        CheckConstraint(f"outcome IS NULL OR {_in('outcome', OUTCOMES)}", name="outcome"),
+        Index("ix_episodes_world_source", "world", "source"),
+        Index("ix_episodes_player_id", "player_id"),
+        Index("ix_episodes_open", "outcome"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    source: Mapped[str] = mapped_column(String(16))
+    player_id: Mapped[int | None] = mapped_column(ForeignKey("players.id"))
+    run_id: Mapped[int | None] = mapped_column(ForeignKey("training_runs.id"))
+    world: Mapped[str] = mapped_column(String(64))
+    seed: Mapped[int | None] = mapped_column(BigInteger)
+    sim_version: Mapped[str] = mapped_column(String(128))
+    layout_version: Mapped[str] = mapped_column(String(64))
+    meta: Mapped[dict | None] = mapped_column(JSON)
+    outcome: Mapped[str | None] = mapped_column(String(16))
+    """NULL while the episode is open."""
+    total_return: Mapped[float] = mapped_column(Float, default=0.0)
+    """Sum of the stored rewards, kept in step with every appended batch."""
+    steps: Mapped[int] = mapped_column(Integer, default=0)
+    """Number of stored transitions; also the next step index."""
+    started_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+    last_step_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
+    ended_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
+
+
+class TransitionRow(Base):
+    __tablename__ = "transitions"
+    __table_args__ = (
+        UniqueConstraint("episode_id", "step"),
+        {"sqlite_autoincrement": True},  # never reuse an id: ids are the tailing watermark
+    )
+
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    episode_id: Mapped[int] = mapped_column(ForeignKey("episodes.id"))
+    step: Mapped[int] = mapped_column(Integer)
+    obs: Mapped[bytes] = mapped_column(LargeBinary)
+    action: Mapped[bytes] = mapped_column(LargeBinary)
+    reward: Mapped[float] = mapped_column(Float)
+    next_obs: Mapped[bytes] = mapped_column(LargeBinary)
+    terminated: Mapped[bool] = mapped_column(Boolean)
+    truncated: Mapped[bool] = mapped_column(Boolean)
+
+
+class CheckpointRow(Base):
+    __tablename__ = "checkpoints"
+    __table_args__ = (Index("ix_checkpoints_run_id_step", "run_id", "step"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("training_runs.id"))
+    step: Mapped[int] = mapped_column(BigInteger)
+    path: Mapped[str] = mapped_column(String(1024))
+    eval_results: Mapped[dict | None] = mapped_column(JSON)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+
+
+class MetricRow(Base):
+    __tablename__ = "metrics"
+    __table_args__ = (Index("ix_metrics_run_id_name_step", "run_id", "name", "step"),)
+
+    id: Mapped[int] = mapped_column(BigId, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("training_runs.id"))
+    step: Mapped[int] = mapped_column(BigInteger)
+    name: Mapped[str] = mapped_column(String(64))
+    value: Mapped[float] = mapped_column(Float)

@@ -1,0 +1,72 @@
+"""What the pool hands back: plain dataclasses and numpy batches, never ORM rows or SQL."""
+
+from __future__ import annotations
+
+import datetime as dt
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class PoolError(ValueError):
+    """Input the pool refuses (bad shape, NaN, unknown episode or world, bad name, ...).
+
+    Raised before anything is written: a refused call leaves the database as it was.
+    """
+
+
+@dataclass(frozen=True)
+class Player:
+    id: int
+    name: str
+    token: str | None
+    """The plain secret: only ``create_player`` returns it; look-ups give None."""
+    created_at: dt.datetime
+    last_seen_at: dt.datetime
+
+
+@dataclass(frozen=True)
+class EpisodeSummary:
+    id: int
+    source: str
+    world: str
+    outcome: str
+    return_: float
+    """Sum of the episode's stored rewards."""
+    steps: int
+    player_id: int | None
+    run_id: int | None
+    started_at: dt.datetime
+    ended_at: dt.datetime
+
+
+@dataclass(frozen=True)
+class TransitionBatch:
+    """A chunk of the pool in id order, as arrays ready for a replay buffer."""
+
+    ids: np.ndarray  # int64[N]
+    obs: np.ndarray  # float32[N, OBS_DIM]
+    actions: np.ndarray  # float32[N, ACT_DIM]
+    rewards: np.ndarray  # float32[N]
+    next_obs: np.ndarray  # float32[N, OBS_DIM]
+    terminated: np.ndarray  # bool[N]
+    truncated: np.ndarray  # bool[N]
+    source: np.ndarray  # str[N]
+    is_demo: np.ndarray  # bool[N]: source is human or scripted
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+@dataclass(frozen=True)
+class LeaderboardRow:
+    rank: int
+    player_id: int
+    name: str
+    best_return: float
+    steps: int
+    """Steps of the best episode (fewer wins a tie on return)."""
+    goals: int
+    """Episodes in this world that ended at the goal."""
+    episodes: int
+    """Finished episodes in this world (aborted ones not counted)."""
