@@ -14,10 +14,19 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from app import __version__
+from app.server import errors
 from app.settings import Settings
 
 ROUTE_MODULES = [
     "app.server.routes.health",
+    "app.server.routes.players",
+    "app.server.routes.game",
+    "app.server.routes.operator",
+    "app.server.routes.runs",
+    "app.server.routes.models",
+    "app.server.routes.leaderboard",
+    "app.server.routes.pool_stats",
+    "app.server.routes.dashboard",
 ]
 
 
@@ -48,6 +57,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app = FastAPI(title="navcoach", version=__version__, lifespan=lifespan)
     app.state.settings = settings
+    errors.install(app)
     for module in modules:
         app.include_router(module.router)
     return app

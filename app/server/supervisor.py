@@ -1,0 +1,326 @@
+"""Starts, stops and watches learner processes (``navcoach learn ... --run-id ID``).
+
+The learner is its own OS process so a crash or a kill never takes the server down. Its
+state lives in the pool: the learner writes heartbeats (status, step, message); this module
+only fills the gaps the learner cannot: a process that died without saying so is marked
+``failed`` with its exit code or signal and the tail of its log, and a stop the operator asked
+for ends as ``stopped``. Learners are started in their own session, so they outlive a server
+restart; on start the supervisor adopts those still alive and marks the dead ones failed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from app.server.errors import BadRequest
+from app.settings import ENV_PREFIX, Settings
+
+log = logging.getLogger(__name__)
+
+PRESETS = ("ddpg", "ddpgfd")
+DEMO_SOURCES = ("human", "scripted")
+ACTIVE = ("starting", "running")
+ENDED = ("finished", "stopped", "failed")
+
+
+class RunRequestError(BadRequest):
+    """A training-run request names a bad field; the message says which and why (HTTP 400)."""
+
+
+class RunNotActive(ValueError):
+    """Stop was asked for a run that is not starting or running."""
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    poll_interval_s: float = 0.5
+    """How often the watcher looks at its children."""
+    stale_after_s: float = 60.0
+    """A heartbeat older than this counts as stale (used for runs this host cannot check)."""
+    stop_grace_s: float = 15.0
+    """Time between SIGTERM and SIGKILL when the operator stops a run."""
+    log_tail_chars: int = 1500
+    """How much of a dead learner's log goes into the failure reason."""
+    max_steps: int = 10_000_000
+    """Largest step budget a request may ask for."""
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """What the operator asks for; validated here, at the boundary."""
+
+    world: str
+    preset: str
+    steps: int
+    seed: int = 0
+    demo_sources: list[str] | None = None
+    """Which demonstration sources the learner may use; None means the preset's default."""
+
+    def validate(self, worlds: list[str], config: SupervisorConfig) -> None:
+        if self.world not in worlds:
+            raise RunRequestError(f"world {self.world!r} is unknown; known worlds: {worlds}")
+        if self.preset not in PRESETS:
+            raise RunRequestError(f"preset {self.preset!r} is unknown; use one of {PRESETS}")
+        if not 1 <= self.steps <= config.max_steps:
+            raise RunRequestError(f"steps must be in 1..{config.max_steps}, got {self.steps}")
+        if self.seed < 0:
+            raise RunRequestError(f"seed must be >= 0, got {self.seed}")
+        bad = sorted(set(self.demo_sources or ()) - set(DEMO_SOURCES))
+        if bad:
+            raise RunRequestError(f"demo_sources {bad} are unknown; use any of {DEMO_SOURCES}")
+
+
+def learner_command(run_id: int, request: RunRequest, settings: Settings) -> list[str]:
+    """The same command an operator would type, so a supervised run is an ordinary run."""
+    cmd = [
+        sys.executable, "-m", "app.cli", "learn",
+        "--world", request.world,
+        "--preset", request.preset,
+        "--steps", str(request.steps),
+        "--seed", str(request.seed),
+        "--run-id", str(run_id),
+        "--database-url", settings.database_url,
+    ]  # fmt: skip
+    if request.demo_sources is not None:
+        cmd += ["--demo-sources", ",".join(request.demo_sources)]
+    return cmd
+
+
+def describe_exit(returncode: int) -> str:
+    if returncode < 0:
+        try:
+            name = signal.Signals(-returncode).name
+        except ValueError:
+            name = f"signal {-returncode}"
+        return f"learner was killed by {name} ({-returncode})"
+    return f"learner exited with code {returncode}"
+
+
+def read_tail(path: Path, chars: int) -> str:
+    try:
+        with path.open("rb") as fh:
+            fh.seek(0, os.SEEK_END)
+            fh.seek(max(0, fh.tell() - chars))
+            return fh.read().decode(errors="replace").strip()
+    except OSError:
+        return ""
+
+
+def pid_runs_learner(pid: int, run_id: int) -> bool:
+    """True when ``pid`` is alive and (where /proc shows it) is the learner of ``run_id``,
+    so a recycled pid is not mistaken for a live run."""
+    cmdline = Path(f"/proc/{pid}/cmdline")
+    if not cmdline.parent.parent.exists():
+        return _pid_alive(pid)
+    try:
+        args = cmdline.read_bytes().split(b"\0")
+    except OSError:
+        return False
+    return b"learn" in args and str(run_id).encode() in args
+
+
+@dataclass
+class _Child:
+    pid: int
+    log_path: Path | None
+    proc: subprocess.Popen | None = None
+    """None for a learner adopted after a server restart (not our child: watched by pid)."""
+    stop_deadline: float | None = None
+    killed: bool = field(default=False)
+
+
+class Supervisor:
+    """Owns the learner processes this server started or adopted."""
+
+    def __init__(
+        self,
+        pool,
+        settings: Settings,
+        config: SupervisorConfig | None = None,
+        worlds: Callable[[], list[str]] | None = None,
+        command: Callable[[int, RunRequest, Settings], list[str]] = learner_command,
+    ) -> None:
+        self.pool = pool
+        self.settings = settings
+        self.config = config or SupervisorConfig()
+        self._worlds = worlds or _game_worlds
+        self._command = command
+        self._children: dict[int, _Child] = {}
+        self._lock = threading.Lock()
+        self._halt = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.host = socket.gethostname()
+        self.log_dir = settings.data_dir / "runs"
+
+    # -- operator actions -------------------------------------------------------------
+    def start(self, request: RunRequest) -> int:
+        request.validate(self._worlds(), self.config)
+        config = {**asdict(request), "host": self.host}
+        run_id = self.pool.create_run(request.world, request.preset, config)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log_path = self.log_dir / f"run-{run_id}.log"
+        env = {
+            **os.environ,
+            ENV_PREFIX + "DATA_DIR": str(self.settings.data_dir),
+            ENV_PREFIX + "DATABASE_URL": self.settings.database_url,
+        }
+        try:
+            with log_path.open("ab") as out:
+                proc = subprocess.Popen(
+                    self._command(run_id, request, self.settings),
+                    stdout=out,
+                    stderr=subprocess.STDOUT,
+                    stdin=subprocess.DEVNULL,
+                    env=env,
+                    start_new_session=True,
+                )
+        except OSError as exc:
+            self.pool.heartbeat(run_id, "failed", message=f"could not start the learner: {exc}")
+            return run_id
+        self.pool.heartbeat(run_id, "starting", pid=proc.pid, message="learner started")
+        with self._lock:
+            self._children[run_id] = _Child(pid=proc.pid, log_path=log_path, proc=proc)
+        log.info("started learner for run %d (pid %d)", run_id, proc.pid)
+        return run_id
+
+    def stop(self, run_id: int) -> None:
+        """Ask the learner to stop (SIGTERM, then SIGKILL after the grace period)."""
+        run = self.pool.get_run(run_id)
+        if run is None or run["status"] not in ACTIVE:
+            status = None if run is None else run["status"]
+            raise RunNotActive(f"run {run_id} is not running (status {status})")
+        with self._lock:
+            child = self._children.get(run_id)
+        if child is None:
+            raise RunNotActive(
+                f"run {run_id} is not supervised by this server (host {run['config'].get('host')})"
+            )
+        child.stop_deadline = time.monotonic() + self.config.stop_grace_s
+        self.pool.heartbeat(run_id, message="stop requested by the operator")
+        _signal(child.pid, signal.SIGTERM)
+
+    def supervised(self) -> list[int]:
+        with self._lock:
+            return sorted(self._children)
+
+    # -- watching ---------------------------------------------------------------------
+    def recover(self) -> None:
+        """After a (re)start: adopt live learners of this host, fail the dead ones."""
+        for run in self.pool.list_runs():
+            if run["status"] not in ACTIVE:
+                continue
+            run_id, pid = run["id"], run.get("pid")
+            config = run.get("config") or {}
+            if config.get("host", self.host) == self.host:
+                if pid and pid_runs_learner(pid, run_id):
+                    log_path = self.log_dir / f"run-{run_id}.log"
+                    with self._lock:
+                        self._children[run_id] = _Child(pid=pid, log_path=log_path)
+                    log.info("adopted live learner of run %d (pid %d)", run_id, pid)
+                else:
+                    self._fail(run_id, f"learner process {pid} was gone when the server started")
+            else:
+                age = run["heartbeat_age_s"]
+                if age > self.config.stale_after_s:
+                    self._fail(run_id, f"no heartbeat from host {config['host']} for {age:.0f} s")
+
+    def poll(self) -> None:
+        """One pass over the children: notice the dead, enforce stop deadlines."""
+        with self._lock:
+            children = list(self._children.items())
+        for run_id, child in children:
+            returncode = self._returncode(run_id, child)
+            if returncode is None:
+                self._enforce_deadline(child)
+                continue
+            with self._lock:
+                self._children.pop(run_id, None)
+            self._settle(run_id, child, returncode)
+
+    def _returncode(self, run_id: int, child: _Child) -> int | None:
+        """Exit code of a finished child; for an adopted one _UNKNOWN_EXIT once it is gone."""
+        if child.proc is not None:
+            return child.proc.poll()
+        return None if pid_runs_learner(child.pid, run_id) else _UNKNOWN_EXIT
+
+    def _enforce_deadline(self, child: _Child) -> None:
+        overdue = child.stop_deadline is not None and time.monotonic() > child.stop_deadline
+        if overdue and not child.killed:
+            _signal(child.pid, signal.SIGKILL)
+            child.killed = True
+
+    def _settle(self, run_id: int, child: _Child, returncode: int) -> None:
+        run = self.pool.get_run(run_id)
+        if run is None or run["status"] in ENDED:
+            return  # the learner said how it ended; trust it
+        if child.stop_deadline is not None:
+            self.pool.heartbeat(run_id, "stopped", message="stopped by the operator")
+            return
+        reason = (
+            "learner process disappeared"
+            if returncode == _UNKNOWN_EXIT
+            else describe_exit(returncode)
+        )
+        if returncode == 0:
+            reason += " without reporting that it finished"
+        tail = read_tail(child.log_path, self.config.log_tail_chars) if child.log_path else ""
+        self._fail(run_id, f"{reason}; last output:\n{tail}" if tail else reason)
+
+    def _fail(self, run_id: int, reason: str) -> None:
+        log.warning("run %d failed: %s", run_id, reason.splitlines()[0])
+        self.pool.heartbeat(run_id, "failed", message=reason)
+
+    # -- thread -----------------------------------------------------------------------
+    def start_watching(self) -> None:
+        self._halt.clear()
+        self._thread = threading.Thread(target=self._loop, name="learner-supervisor", daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while not self._halt.wait(self.config.poll_interval_s):
+            try:
+                self.poll()
+            except Exception:  # the watcher must outlive a database hiccup
+                log.exception("learner supervisor pass failed")
+
+    def close(self) -> None:
+        """Stop watching. Learners keep running: a restarted server adopts them."""
+        self._halt.set()
+        if self._thread is not None:
+            self._thread.join(timeout=self.config.poll_interval_s * 4)
+
+
+_UNKNOWN_EXIT = -(2**16)
+"""Stands for "exit code unknown" (an adopted learner is not our child)."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _signal(pid: int, sig: signal.Signals) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(pid, sig)
+
+
+def _game_worlds() -> list[str]:
+    from app.game.worlds import list_worlds
+
+    return list_worlds()

@@ -1,0 +1,74 @@
+"""Helpers for the dashboard / API tests: the real app on a real database, and pool data.
+
+Kept out of conftest.py (shared with the game-server tests) so these tests own their setup.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+from fastapi.testclient import TestClient
+
+from app.game.layout import ACT_DIM, LAYOUT_VERSION, OBS_DIM
+from app.server.main import create_app
+from app.settings import Settings
+
+OPERATOR_TOKEN = "operator-secret-for-tests"
+OPERATOR = {"Authorization": f"Bearer {OPERATOR_TOKEN}"}
+SIM_VERSION = "test-sim"
+
+
+def settings_for(tmp_path: Path, db_url: str, token: str | None = OPERATOR_TOKEN) -> Settings:
+    return Settings(
+        data_dir=tmp_path / "data", database_url=db_url, operator_token=token, max_players=8
+    )
+
+
+@contextmanager
+def running_app(settings: Settings, **client_kwargs) -> Iterator[TestClient]:
+    """The application with its start-up and shut-down hooks run, as uvicorn would."""
+    with TestClient(create_app(settings), **client_kwargs) as client:
+        yield client
+
+
+def record_episode(
+    pool, source: str, world: str, rewards: list[float], outcome: str, player_id=None
+) -> int:
+    """Store an episode with the given per-step rewards (observations are placeholders)."""
+    n = len(rewards)
+    episode = pool.start_episode(
+        source,
+        world,
+        0,
+        player_id=player_id,
+        sim_version=SIM_VERSION,
+        layout_version=LAYOUT_VERSION,
+    )
+    done = np.zeros(n, dtype=bool)
+    done[-1] = outcome in ("arrived", "collided")
+    pool.append_steps(
+        episode,
+        np.zeros((n, OBS_DIM), np.float32),
+        np.zeros((n, ACT_DIM), np.float32),
+        np.asarray(rewards, np.float32),
+        np.zeros((n, OBS_DIM), np.float32),
+        done,
+        np.zeros(n, dtype=bool),
+    )
+    pool.end_episode(episode, outcome)
+    return episode
+
+
+def wait_for(predicate: Callable[[], object], timeout_s: float, what: str) -> object:
+    """Poll until ``predicate()`` is truthy; fail with ``what`` after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")

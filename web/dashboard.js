@@ -1,0 +1,284 @@
+// The operator dashboard: runs, live training curves (two runs overlaid), checkpoints, pool.
+// Reads the public API; operator actions send the token kept in sessionStorage.
+"use strict";
+
+const DASH = {
+  refreshMs: 3000,
+  tokenKey: "navcoach-operator-token",
+  colors: { A: "#1f6fd0", B: "#e0771b" },
+  // One chart per entry: which metrics it shows and whether the trailing window applies.
+  charts: [
+    { title: "Mean step reward", metrics: ["reward"], windowed: true },
+    { title: "Mean Q", metrics: ["q"], windowed: true },
+    { title: "Critic loss", metrics: ["critic_loss"], windowed: false },
+    { title: "Actor loss", metrics: ["actor_loss"], windowed: false },
+    { title: "Share of demonstrations in sampled batches", metrics: ["demo_share"], windowed: false },
+    { title: "Evaluation per checkpoint: arrivals / collisions",
+      metrics: ["eval_arrivals", "eval_collisions"], windowed: false },
+  ],
+};
+
+const selected = { A: null, B: null };
+let knownRuns = [];
+
+function token() {
+  return sessionStorage.getItem(DASH.tokenKey) || "";
+}
+
+async function api(url, options = {}) {
+  const headers = { ...(options.headers || {}) };
+  if (token()) headers.Authorization = `Bearer ${token()}`;
+  if (options.body) headers["Content-Type"] = "application/json";
+  const response = await fetch(url, { ...options, headers });
+  const body = await response.json().catch(() => ({}));
+  if (!response.ok) throw new Error(body.detail || `${response.status} ${response.statusText}`);
+  return body;
+}
+
+function el(tag, text, attrs = {}) {
+  const node = document.createElement(tag);
+  if (text !== undefined && text !== null) node.textContent = text;
+  for (const [key, value] of Object.entries(attrs)) node.setAttribute(key, value);
+  return node;
+}
+
+function row(tbody, cells) {
+  const tr = tbody.insertRow();
+  for (const c of cells) {
+    const td = tr.insertCell();
+    if (c instanceof Node) td.appendChild(c);
+    else td.textContent = c ?? "";
+  }
+  return tr;
+}
+
+function counts(obj) {
+  const parts = Object.entries(obj || {}).map(([k, v]) => `${k} ${v}`);
+  return parts.length ? parts.join(", ") : "none";
+}
+
+// ---- operator sign-in -------------------------------------------------------------
+async function checkLogin() {
+  const state = document.getElementById("login-state");
+  if (!token()) {
+    state.textContent = "not signed in: starting and stopping runs needs the operator token";
+    return;
+  }
+  try {
+    await api("/api/operator/check");
+    state.textContent = "signed in as operator";
+  } catch (err) {
+    state.textContent = `token refused: ${err.message}`;
+  }
+}
+
+document.getElementById("login-form").onsubmit = (event) => {
+  event.preventDefault();
+  sessionStorage.setItem(DASH.tokenKey, document.getElementById("token").value.trim());
+  document.getElementById("token").value = "";
+  checkLogin();
+};
+document.getElementById("logout").onclick = () => {
+  sessionStorage.removeItem(DASH.tokenKey);
+  checkLogin();
+};
+
+// ---- start / stop -----------------------------------------------------------------
+document.getElementById("start-form").onsubmit = async (event) => {
+  event.preventDefault();
+  const error = document.getElementById("start-error");
+  const demos = document.getElementById("demos").value;
+  const body = {
+    world: document.getElementById("world").value,
+    preset: document.getElementById("preset").value,
+    steps: Number(document.getElementById("steps").value),
+    seed: Number(document.getElementById("seed").value),
+    demo_sources: demos === "" ? null : demos === "none" ? [] : demos.split(","),
+  };
+  try {
+    const run = await api("/api/runs", { method: "POST", body: JSON.stringify(body) });
+    error.textContent = "";
+    if (selected.A === null) selected.A = run.id;
+    else if (selected.B === null) selected.B = run.id;
+    refresh();
+  } catch (err) {
+    error.textContent = `could not start: ${err.message}`;
+  }
+};
+
+async function stopRun(id) {
+  try {
+    await api(`/api/runs/${id}/stop`, { method: "POST" });
+  } catch (err) {
+    document.getElementById("start-error").textContent = `could not stop run ${id}: ${err.message}`;
+  }
+  refresh();
+}
+
+// ---- runs table -------------------------------------------------------------------
+function picker(slot, id) {
+  const input = el("input", null, { type: "radio", name: `run-${slot}`, value: id });
+  input.checked = selected[slot] === id;
+  input.onchange = () => {
+    selected[slot] = id;
+    refresh();
+  };
+  return input;
+}
+
+function showRuns(runs) {
+  const tbody = document.querySelector("#runs tbody");
+  tbody.replaceChildren();
+  for (const run of runs) {
+    const status = el("span", run.status, { class: `status-${run.status}` });
+    const message = el("pre", run.message || "", { class: "message" });
+    let stop = "";
+    if (run.status === "running" || run.status === "starting") {
+      stop = el("button", "stop");
+      stop.onclick = () => stopRun(run.id);
+    }
+    const steps = run.config && run.config.steps ? ` / ${run.config.steps}` : "";
+    const tr = row(tbody, [
+      picker("A", run.id), picker("B", run.id), run.id, run.world, run.preset, status,
+      `${run.step ?? 0}${steps}`, run.heartbeat_at ? new Date(run.heartbeat_at).toLocaleTimeString() : "",
+      message, stop,
+    ]);
+    tr.dataset.runId = run.id;
+    tr.dataset.status = run.status;
+  }
+}
+
+// ---- plots ------------------------------------------------------------------------
+function chartCanvases() {
+  const box = document.getElementById("charts");
+  if (box.children.length === 0) {
+    DASH.charts.forEach((chart, i) => {
+      box.appendChild(el("canvas", null, { id: `chart-${i}`, "data-points": "0" }));
+    });
+  }
+  return DASH.charts.map((_, i) => document.getElementById(`chart-${i}`));
+}
+
+async function metricsOf(runId, names, window) {
+  if (runId === null) return {};
+  const query = new URLSearchParams({ names: names.join(","), window: String(window) });
+  return (await api(`/api/runs/${runId}/metrics?${query}`)).series;
+}
+
+async function showPlots() {
+  const canvases = chartCanvases();
+  const window = Math.max(0, Number(document.getElementById("window").value) || 0);
+  const windowed = DASH.charts.filter((c) => c.windowed).flatMap((c) => c.metrics);
+  const raw = DASH.charts.filter((c) => !c.windowed).flatMap((c) => c.metrics);
+  const data = {};
+  for (const slot of ["A", "B"]) {
+    const [w, r] = await Promise.all([
+      metricsOf(selected[slot], windowed, window),
+      metricsOf(selected[slot], raw, 0),
+    ]);
+    data[slot] = { ...w, ...r };
+  }
+  DASH.charts.forEach((chart, i) => {
+    const series = [];
+    for (const slot of ["A", "B"]) {
+      if (selected[slot] === null) continue;
+      const run = knownRuns.find((r) => r.id === selected[slot]);
+      const name = run ? `run ${run.id} ${run.preset}` : `run ${selected[slot]}`;
+      chart.metrics.forEach((metric, k) => {
+        series.push({
+          label: chart.metrics.length > 1 ? `${name} ${metric.replace("eval_", "")}` : name,
+          color: DASH.colors[slot],
+          dash: k === 0 ? [] : [6, 4],
+          points: data[slot][metric] || [],
+        });
+      });
+    }
+    drawChart(canvases[i], { title: chart.title, series });
+  });
+  const shown = ["A", "B"].filter((s) => selected[s] !== null).map((s) => `${s}: run ${selected[s]}`);
+  document.getElementById("plot-state").textContent = shown.length
+    ? `${shown.join(", ")}; updated ${new Date().toLocaleTimeString()}`
+    : "no run selected";
+}
+
+// ---- checkpoints ------------------------------------------------------------------
+function evaluation(results) {
+  if (!results) return "not evaluated";
+  return Object.entries(results)
+    .filter(([, v]) => typeof v !== "object")
+    .map(([k, v]) => `${k} ${typeof v === "number" ? Number(v.toPrecision(4)) : v}`)
+    .join(", ");
+}
+
+async function showCheckpoints() {
+  const tbody = document.querySelector("#checkpoints tbody");
+  const rows = [];
+  for (const slot of ["A", "B"]) {
+    if (selected[slot] !== null && !(slot === "B" && selected.B === selected.A)) {
+      rows.push(...(await api(`/api/runs/${selected[slot]}/checkpoints`)));
+    }
+  }
+  tbody.replaceChildren();
+  for (const c of rows) {
+    const links = el("span");
+    for (const [fmt, url] of Object.entries(c.downloads)) {
+      links.appendChild(el("a", fmt, { href: url }));
+      links.appendChild(document.createTextNode(" "));
+    }
+    row(tbody, [c.run_id, c.id, c.step, evaluation(c.eval_results), links]);
+  }
+}
+
+// ---- pool -------------------------------------------------------------------------
+function showPool(stats) {
+  document.getElementById("pool-summary").textContent =
+    `${stats.players} players; transitions: ${counts(stats.total.transitions)}; ` +
+    `episodes: ${counts(stats.total.episodes)}`;
+  const worlds = document.querySelector("#pool-worlds tbody");
+  worlds.replaceChildren();
+  for (const [world, c] of Object.entries(stats.worlds)) {
+    row(worlds, [world, counts(c.transitions), counts(c.episodes)]);
+  }
+  const episodes = document.querySelector("#episodes tbody");
+  episodes.replaceChildren();
+  for (const e of stats.recent_episodes) {
+    row(episodes, [
+      e.id, e.source, e.world, e.player_name ?? e.player_id ?? "", e.outcome ?? "open",
+      typeof e.return === "number" ? e.return.toFixed(1) : "", e.steps,
+      e.started_at ? new Date(e.started_at).toLocaleString() : "",
+    ]);
+  }
+}
+
+// ---- loop -------------------------------------------------------------------------
+async function loadWorlds() {
+  const { worlds } = await api("/api/leaderboard");
+  const select = document.getElementById("world");
+  select.replaceChildren(...worlds.map((w) => el("option", w)));
+}
+
+let refreshing = false;
+async function refresh() {
+  if (refreshing) return;
+  refreshing = true;
+  try {
+    knownRuns = await api("/api/runs");
+    if (selected.A === null && knownRuns.length) selected.A = knownRuns[knownRuns.length - 1].id;
+    showRuns(knownRuns);
+    await showPlots();
+    await showCheckpoints();
+    showPool(await api("/api/pool/stats"));
+  } catch (err) {
+    document.getElementById("plot-state").textContent = `refresh failed: ${err.message}`;
+  } finally {
+    refreshing = false;
+  }
+}
+
+document.getElementById("window").onchange = refresh;
+loadWorlds().catch((err) => {
+  document.getElementById("start-error").textContent = err.message;
+});
+checkLogin();
+refresh();
+setInterval(refresh, DASH.refreshMs);
