@@ -155,7 +155,8 @@ class Supervisor:
         self.settings = settings
         self.config = config or SupervisorConfig()
         self._worlds = worlds or _game_worlds
-        self._command = command
+        self.command = command
+        """Builds the learner's argv; tests swap in a stand-in learner."""
         self._children: dict[int, _Child] = {}
         self._lock = threading.Lock()
         self._halt = threading.Event()
@@ -178,7 +179,7 @@ class Supervisor:
         try:
             with log_path.open("ab") as out:
                 proc = subprocess.Popen(
-                    self._command(run_id, request, self.settings),
+                    self.command(run_id, request, self.settings),
                     stdout=out,
                     stderr=subprocess.STDOUT,
                     stdin=subprocess.DEVNULL,
