@@ -1,0 +1,46 @@
+"""Alembic is the only way the schema is made: an empty database upgraded to head must match
+the models exactly (no pending autogenerate diff), on both backends."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+from sqlalchemy import inspect
+
+from app.storage import migrate
+from app.storage.engine import make_engine
+from app.storage.models import Base
+
+
+def test_empty_database_upgrades_to_head_and_matches_the_models(db_url):
+    engine = make_engine(db_url)
+    try:
+        assert migrate.current_revision(engine) is None
+        assert migrate.upgrade(engine) == migrate.head_revision()
+        tables = set(inspect(engine).get_table_names())
+        assert set(Base.metadata.tables) <= tables and "alembic_version" in tables
+        assert migrate.pending_diff(engine) == []
+        assert migrate.upgrade(engine) == migrate.head_revision()  # idempotent
+    finally:
+        engine.dispose()
+
+
+def test_db_upgrade_command_works_from_another_directory(tmp_path):
+    url = f"sqlite:///{tmp_path / 'nested' / 'cli.db'}"
+    done = subprocess.run(
+        [sys.executable, "-m", "app.cli", "db", "upgrade", "--database-url", url],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=False,
+        env={**os.environ, "PYTHONPATH": str(migrate.MIGRATIONS.parents[2])},
+    )
+    assert done.returncode == 0, done.stderr
+    assert migrate.head_revision() in done.stderr
+    engine = make_engine(url)
+    try:
+        assert migrate.current_revision(engine) == migrate.head_revision()
+    finally:
+        engine.dispose()
