@@ -1,0 +1,143 @@
+"""A game client in Python that speaks the browser's protocol over a real websocket.
+
+``navcoach bot``, ``navcoach bench serve`` and the protocol tests play through it, so every
+scripted step travels the same path (HTTP player creation, /ws/control) as a human's.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+import urllib.request
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import websockets
+
+RECV_TIMEOUT_S = 10.0
+
+
+class GameRefused(RuntimeError):
+    """The server refused or ended the game; ``code`` is its error code (e.g. ``full``)."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(f"{code}: {message}")
+        self.code = code
+
+
+def http_json(url: str, body: dict | None = None, headers: dict | None = None) -> Any:
+    """A small blocking JSON request (stdlib only: the runtime does not ship httpx)."""
+    data = None if body is None else json.dumps(body).encode()
+    request = urllib.request.Request(
+        url, data=data, headers={"Content-Type": "application/json", **(headers or {})}
+    )
+    with urllib.request.urlopen(request, timeout=RECV_TIMEOUT_S) as response:
+        return json.loads(response.read())
+
+
+def create_player(base_url: str, name: str) -> dict:
+    return http_json(base_url.rstrip("/") + "/api/players", {"name": name})
+
+
+def ws_url(base_url: str, path: str) -> str:
+    scheme, rest = base_url.rstrip("/").split("://", 1)
+    return ("wss" if scheme == "https" else "ws") + "://" + rest + path
+
+
+@dataclass
+class StepRecord:
+    """One acknowledged input: when it was sent, when it was due at the server, and when
+    the state that applied it arrived (all ``time.time()`` seconds)."""
+
+    sent: float
+    due: float
+    received: float
+
+
+@dataclass
+class GameClient:
+    base_url: str
+    token: str
+    world: str = "cluttered"
+    driver: str = "human"
+    socket: Any = None
+    welcome: dict = field(default_factory=dict)
+    mission: dict = field(default_factory=dict)
+    seq: int = 0
+    sent_at: dict[int, float] = field(default_factory=dict)
+    records: list[StepRecord] = field(default_factory=list)
+
+    async def connect(self) -> dict:
+        self.socket = await websockets.connect(
+            ws_url(self.base_url, "/ws/control"), open_timeout=RECV_TIMEOUT_S
+        )
+        await self.send(
+            {"type": "join", "token": self.token, "world": self.world, "driver": self.driver}
+        )
+        self.welcome = await self.expect("welcome")
+        self.mission = await self.expect("mission")
+        return self.welcome
+
+    async def close(self) -> None:
+        if self.socket is not None:
+            await self.socket.close()
+
+    async def send(self, message: dict) -> None:
+        await self.socket.send(json.dumps(message))
+
+    async def send_input(self, v: float, w: float) -> int:
+        self.seq += 1
+        now = time.time()
+        self.sent_at[self.seq] = now
+        await self.send({"type": "input", "v": v, "w": w, "seq": self.seq, "t": now * 1000})
+        return self.seq
+
+    async def recv(self, timeout: float = RECV_TIMEOUT_S) -> dict:
+        try:
+            raw = await asyncio.wait_for(self.socket.recv(), timeout)
+        except websockets.exceptions.ConnectionClosed as exc:
+            raise GameRefused("closed", f"connection closed ({exc.rcvd})") from None
+        message = json.loads(raw)
+        if message.get("type") == "error":
+            raise GameRefused(message.get("code", "error"), message.get("message", ""))
+        return message
+
+    async def expect(self, kind: str, timeout: float = RECV_TIMEOUT_S) -> dict:
+        """Skip notices and stale states until a message of ``kind`` arrives."""
+        deadline = time.monotonic() + timeout
+        while True:
+            message = await self.recv(max(0.0, deadline - time.monotonic()))
+            if message["type"] == kind:
+                return message
+            if message["type"] == "mission":
+                self.mission = message
+
+    async def step(self, v: float, w: float) -> dict:
+        """Send one input and wait for the state that applied it."""
+        seq = await self.send_input(v, w)
+        while True:
+            state = await self.expect("state")
+            if state.get("ack") is not None and state["ack"] >= seq:
+                received = time.time()
+                sent = self.sent_at.pop(state["ack"], received)
+                self.records.append(StepRecord(sent, float(state["due"]), received))
+                self.sent_at = {k: t for k, t in self.sent_at.items() if k > state["ack"]}
+                return state
+
+    async def play_episode(self, policy) -> dict:
+        """Drive one mission with ``policy.act(obs)``; returns the episode_end message."""
+        policy.reset()
+        obs = np.asarray(self.mission["obs"], dtype=np.float32)
+        while True:
+            v, w = (float(x) for x in policy.act(obs))
+            state = await self.step(v, w)
+            obs = np.asarray(state["obs"], dtype=np.float32)
+            if state["outcome"] is not None:
+                return await self.expect("episode_end")
+
+    async def next_mission(self) -> dict:
+        await self.send({"type": "new_mission"})
+        self.mission = await self.expect("mission")
+        return self.mission

@@ -1,0 +1,41 @@
+"""Every constant of the game server in one place: pacing, input limits, storage batching.
+
+The control step itself (0.1 s) is not here: it is ``EnvConfig.control_dt``, read from the
+environment each session runs, so the game and the learner cannot drift apart.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class GameServerConfig:
+    input_timeout_s: float = 0.3
+    """A session with no fresh control message for this long stops stepping (robot halts)."""
+    tick_resolution_s: float = 0.004
+    """How often the tick thread wakes to look for due sessions; bounds pacing jitter."""
+    max_lag_steps: int = 2
+    """A session that falls further behind its schedule than this re-anchors instead of
+    catching up with a burst of steps (a burst would break real-time pacing)."""
+    max_message_bytes: int = 512
+    """Largest control message accepted; larger ones are dropped and count as a strike."""
+    flood_limit_per_s: int = 20
+    """Control messages per second a client may send; the excess is dropped."""
+    flood_disconnect_per_s: int = 40
+    """A client sending this many messages within one second is disconnected."""
+    max_strikes: int = 10
+    """Malformed messages tolerated per connection before it is disconnected."""
+    join_timeout_s: float = 10.0
+    """Time a new control connection has to send its join message."""
+    flush_every_steps: int = 50
+    """Steps buffered per session before they are written to the pool mid-episode."""
+    outbox_size: int = 64
+    """Messages queued for one client; a client that does not read loses the oldest states."""
+    camera_distance: float = 2.2
+    """Follow camera: metres behind the robot."""
+    camera_height: float = 1.6
+    """Follow camera: metres above the ground."""
+
+
+GAME = GameServerConfig()

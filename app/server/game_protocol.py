@@ -1,0 +1,148 @@
+"""The control-websocket protocol: what a game client may send, validated at the boundary.
+
+Client -> server (JSON text frames, at most ``GameServerConfig.max_message_bytes``):
+  {"type": "join", "token": str, "world": str, "driver": "human" | "scripted"}  first, once
+  {"type": "input", "v": 0..1, "w": -1..1, "seq": int, "t": float} drive (values clamped)
+  {"type": "stop"}            all keys released: the robot halts at once
+  {"type": "new_mission"}     start the next episode after one ended (or abandon this one)
+  {"type": "watch_ai"}        let the latest trained actor drive; any input takes over
+  {"type": "ping", "t": float}
+
+Server -> client: "welcome", "mission" (after each reset), "state" (after each step),
+"episode_end", "notice", "error", "pong". ``state`` carries the observation, so a scripted
+client (``navcoach bot``) plays through exactly the path a browser uses.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+
+from app.server.game_config import GAME, GameServerConfig
+
+NAME_MAX = 64
+
+
+class ProtocolError(ValueError):
+    """A client message is malformed; the message says which field and why."""
+
+
+@dataclass(frozen=True)
+class Join:
+    token: str
+    world: str
+    driver: str = "human"
+    """Who sends the inputs: a person, or a scripted demonstrator (``navcoach bot``), whose
+    steps are stored as ``scripted`` demonstrations and stay off the leaderboard."""
+
+
+@dataclass(frozen=True)
+class Input:
+    v: float
+    w: float
+    seq: int
+    t: float
+
+
+@dataclass(frozen=True)
+class Command:
+    """A message without payload: stop, new_mission, watch_ai."""
+
+    name: str
+
+
+@dataclass(frozen=True)
+class Ping:
+    t: float
+
+
+Message = Join | Input | Command | Ping
+COMMANDS = ("stop", "new_mission", "watch_ai")
+DRIVERS = ("human", "scripted")
+
+
+def _reject_constant(name: str) -> float:
+    raise ProtocolError(f"non-finite number {name} is not allowed")
+
+
+def _number(data: dict, key: str, default: float | None = None) -> float:
+    value = data.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ProtocolError(f"field {key!r} must be a number, got {value!r:.40}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ProtocolError(f"field {key!r} must be finite, got {value!r}")
+    return value
+
+
+def _text(data: dict, key: str, limit: int) -> str:
+    value = data.get(key)
+    if not isinstance(value, str) or not 0 < len(value) <= limit:
+        raise ProtocolError(f"field {key!r} must be a string of 1..{limit} characters")
+    return value
+
+
+def _clamp(value: float, low: float, high: float) -> float:
+    return min(max(value, low), high)
+
+
+def parse(raw: str | bytes | None, config: GameServerConfig = GAME) -> Message:
+    """Decode one client frame; out-of-range numbers are clamped, anything else malformed
+    raises ProtocolError (the caller drops the frame and counts a strike)."""
+    if not isinstance(raw, str):
+        raise ProtocolError("control messages must be JSON text frames")
+    if len(raw.encode()) > config.max_message_bytes:
+        raise ProtocolError(f"message larger than {config.max_message_bytes} bytes")
+    try:
+        data = json.loads(raw, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise ProtocolError(f"invalid JSON: {exc.msg}") from None
+    if not isinstance(data, dict):
+        raise ProtocolError("a message must be a JSON object")
+    kind = data.get("type")
+    if kind == "input":
+        seq = data.get("seq", 0)
+        if isinstance(seq, bool) or not isinstance(seq, int):
+            raise ProtocolError(f"field 'seq' must be an integer, got {seq!r:.40}")
+        return Input(
+            v=_clamp(_number(data, "v"), 0.0, 1.0),
+            w=_clamp(_number(data, "w"), -1.0, 1.0),
+            seq=seq,
+            t=_number(data, "t", 0.0),
+        )
+    if kind in COMMANDS:
+        return Command(kind)
+    if kind == "ping":
+        return Ping(_number(data, "t", 0.0))
+    if kind == "join":
+        driver = data.get("driver", "human")
+        if driver not in DRIVERS:
+            raise ProtocolError(f"field 'driver' must be one of {DRIVERS}, got {driver!r:.40}")
+        return Join(
+            token=_text(data, "token", 256), world=_text(data, "world", NAME_MAX), driver=driver
+        )
+    raise ProtocolError(f"unknown message type {kind!r:.40}")
+
+
+class FloodGate:
+    """Sliding one-second window of a connection's messages: beyond ``flood_limit_per_s``
+    frames are dropped, at ``flood_disconnect_per_s`` the connection is closed."""
+
+    def __init__(self, config: GameServerConfig = GAME, clock=time.monotonic) -> None:
+        self._config = config
+        self._clock = clock
+        self._times: deque[float] = deque()
+
+    def admit(self) -> bool | None:
+        """True: handle the frame; False: drop it; None: disconnect the client."""
+        now = self._clock()
+        while self._times and now - self._times[0] >= 1.0:
+            self._times.popleft()
+        self._times.append(now)
+        count = len(self._times)
+        if count >= self._config.flood_disconnect_per_s:
+            return None
+        return count <= self._config.flood_limit_per_s

@@ -1,0 +1,436 @@
+"""Game sessions: one world per browser tab, stepped in real time by one tick thread.
+
+Why one thread: a pybullet step holds the GIL, so threads would not run worlds in parallel;
+one loop that steps each session when its 0.1 s is due keeps pacing exact, never blocks the
+web server's event loop for longer than one step, and owns every env (no locks around
+pybullet). Sessions talk to the outside through three narrow doors: ``on_input`` and
+``command`` (called from the websocket handler), ``send`` (a callback given at creation, fed
+JSON strings from this thread), and the viser views attached by ``viser_scene``.
+
+A session only steps while its player is driving: inputs younger than ``input_timeout_s``
+(or the AI at the wheel). Releasing every key (``stop``) or losing the connection halts the
+robot at once or within that timeout, and the idle time costs no steps and stores nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import secrets
+import threading
+import time
+import uuid
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from app.game.layout import ACTION_HIGH, ACTION_LOW
+from app.server.game_config import GAME, GameServerConfig
+from app.server.game_protocol import Input
+from app.server.game_recorder import EpisodeRecorder, StepWriter
+
+log = logging.getLogger("navcoach.server.sessions")
+
+SEED_RANGE = 2**31 - 1
+
+
+class ServerFull(RuntimeError):
+    """No capacity for another player; the message is shown to the refused player."""
+
+
+class Actor(Protocol):
+    def act(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+class SceneView(Protocol):
+    """What a session needs from a viewer (one per connected viser client)."""
+
+    def update(self, state: dict) -> None: ...
+
+    def reset(self, state: dict) -> None: ...
+
+
+@dataclass(frozen=True)
+class PlayerInfo:
+    id: int
+    name: str
+
+
+@dataclass
+class Mission:
+    """One drive from start to goal; it may span several stored episodes when the AI and
+    the player hand over the wheel (each stored episode has a single source)."""
+
+    id: str
+    seed: int
+    steps: int = 0
+    total_return: float = 0.0
+    outcome: str | None = None
+
+
+def _floats(values: Any, digits: int = 5) -> list[float]:
+    return [round(float(x), digits) for x in np.asarray(values).ravel()]
+
+
+class GameSession:
+    """One player's world. Every method except ``on_input``/``command``/``attach_view``/
+    ``detach_view`` runs on the tick thread."""
+
+    def __init__(
+        self,
+        *,
+        env,
+        player: PlayerInfo,
+        driver: str,
+        send: Callable[[str], None],
+        writer: StepWriter,
+        sim_version: str,
+        config: GameServerConfig,
+        rng: np.random.Generator,
+    ) -> None:
+        self.id = secrets.token_urlsafe(16)
+        self.env = env
+        self.world = env.world_name
+        self.player = player
+        self.driver = driver
+        self.send = send
+        self._writer = writer
+        self._sim_version = sim_version
+        self._config = config
+        self._rng = rng
+        self._dt = float(env.config.control_dt)
+        self._max_steps = int(env.config.max_steps)
+        self.static_scene: dict = env.scene_static()
+        self.scene_state: dict = {}
+        self._views: list[SceneView] = []
+        self._views_lock = threading.Lock()
+        self._commands: deque[tuple[str, Any]] = deque()
+        self._input: Input | None = None
+        self._input_at = -math.inf
+        self._actor: Actor | None = None
+        self._actor_since = math.inf
+        self._next_due = -math.inf
+        self._recorder: EpisodeRecorder | None = None
+        self.mission: Mission | None = None
+        self.obs: np.ndarray | None = None
+        self.closed = False
+
+    # -- called from the websocket handler (event-loop thread) ------------------------------
+    def on_input(self, message: Input) -> None:
+        self._input_at = time.monotonic()
+        self._input = message
+
+    def stop_driving(self) -> None:
+        """Every key released: no further step until the next input."""
+        self._input = None
+
+    def command(self, name: str, payload: Any = None) -> None:
+        self._commands.append((name, payload))
+
+    def attach_view(self, view: SceneView) -> None:
+        with self._views_lock:
+            self._views.append(view)
+        if self.scene_state:
+            view.reset(self.scene_state)
+
+    def detach_view(self, view: SceneView) -> None:
+        with self._views_lock:
+            if view in self._views:
+                self._views.remove(view)
+
+    # -- tick thread ----------------------------------------------------------------------
+    @property
+    def mode(self) -> str:
+        """The source of the next step: ``agent`` while the AI drives, else the driver."""
+        return "agent" if self._actor is not None else self.driver
+
+    def start(self) -> None:
+        self._new_mission()
+
+    def tick(self, now: float) -> None:
+        while self._commands:
+            name, payload = self._commands.popleft()
+            self._run_command(name, payload, now)
+        if self.closed or self.mission is None or self.mission.outcome is not None:
+            return
+        if self._actor is not None and self._input_at > self._actor_since:
+            self._switch_driver(None, "you have the wheel", now)
+        if not self._driving(now):
+            return
+        if now - self._next_due > self._config.max_lag_steps * self._dt:
+            self._next_due = now
+        if now >= self._next_due:
+            self._step(now)
+            self._next_due += self._dt
+
+    def _driving(self, now: float) -> bool:
+        if self._actor is not None:
+            return True
+        return self._input is not None and now - self._input_at <= self._config.input_timeout_s
+
+    def _run_command(self, name: str, payload: Any, now: float) -> None:
+        if name == "new_mission":
+            self._end_recording("aborted")
+            self._new_mission()
+        elif name == "watch_ai":
+            if self.mission is not None and self.mission.outcome is not None:
+                self._new_mission()
+            actor, notice = payload
+            self._switch_driver(actor, notice, now)
+        elif name == "close":
+            self._close()
+
+    def _switch_driver(self, actor: Actor | None, notice: str, now: float) -> None:
+        """Hand the wheel over; the running stored episode ends (aborted) and the mission
+        continues in a new one with the new source, so every step carries who drove it."""
+        self._end_recording("aborted")
+        self._actor = actor
+        self._actor_since = math.inf if actor is None else now
+        self._input = None if actor is not None else self._input
+        self._recorder = self._make_recorder()
+        self.emit({"type": "notice", "mode": self.mode, "message": notice})
+
+    def _make_recorder(self) -> EpisodeRecorder:
+        mission = self.mission
+        assert mission is not None
+        meta = {"mission": mission.id, "start_step": mission.steps, "takeover": mission.steps > 0}
+        return EpisodeRecorder(
+            self._writer,
+            source=self.mode,
+            world=self.world,
+            seed=mission.seed,
+            sim_version=self._sim_version,
+            player_id=self.player.id,
+            meta=meta,
+            flush_every=self._config.flush_every_steps,
+        )
+
+    def _new_mission(self) -> None:
+        seed = int(self._rng.integers(SEED_RANGE))
+        self.obs, info = self.env.reset(seed=seed)
+        self.mission = Mission(id=uuid.uuid4().hex, seed=seed)
+        self._actor = None
+        self._actor_since = math.inf
+        self._input = None
+        self._recorder = self._make_recorder()
+        self.scene_state = self.env.scene_state()
+        for view in self._views_snapshot():
+            view.reset(self.scene_state)
+        self.emit(
+            {
+                "type": "mission",
+                "seed": seed,
+                "world": self.world,
+                "goal": _floats(info["goal"]),
+                "pose": _floats(info["pose"]),
+                "obs": _floats(self.obs, 7),
+                "max_steps": self._max_steps,
+                "control_dt": self._dt,
+                "mode": self.mode,
+            }
+        )
+
+    def _step(self, now: float) -> None:
+        mission, recorder, obs = self.mission, self._recorder, self.obs
+        assert mission is not None and recorder is not None and obs is not None
+        applied = self._input
+        if self._actor is not None:
+            raw = self._actor.act(obs)
+        else:
+            assert applied is not None
+            raw = (applied.v, applied.w)
+        action = np.clip(np.asarray(raw, dtype=np.float32), ACTION_LOW, ACTION_HIGH)
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        recorder.add(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
+        self.obs = next_obs
+        mission.steps += 1
+        mission.total_return += float(reward)
+        self.scene_state = self.env.scene_state()
+        for view in self._views_snapshot():
+            view.update(self.scene_state)
+        outcome = info.get("outcome")
+        if outcome is None and (terminated or truncated):
+            outcome = "timeout" if truncated else "collided"
+        self.emit(
+            {
+                "type": "state",
+                "step": mission.steps,
+                "obs": _floats(next_obs, 7),
+                "reward": round(float(reward), 4),
+                "components": {k: round(float(v), 4) for k, v in info["reward_components"].items()},
+                "return": round(mission.total_return, 4),
+                "steps_left": self._max_steps - mission.steps,
+                "time_left": round((self._max_steps - mission.steps) * self._dt, 2),
+                "pose": _floats(info["pose"]),
+                "goal_distance": round(float(info["goal_distance"]), 4),
+                "min_range": round(float(info["min_range"]), 4),
+                "mode": self.mode,
+                "outcome": outcome,
+                "ack": None if applied is None or self._actor is not None else applied.seq,
+                "t": None if applied is None or self._actor is not None else applied.t,
+                "due": time.time() - (now - self._next_due),
+            }
+        )
+        if outcome is not None:
+            mission.outcome = outcome
+            self._actor = None
+            self._end_recording(outcome)
+
+    def _end_recording(self, outcome: str) -> None:
+        recorder, self._recorder = self._recorder, None
+        if recorder is None or not recorder.started or recorder.finished:
+            return
+        mission = self.mission
+        report = outcome != "aborted"
+
+        def announce(summary: Any) -> None:
+            if report and mission is not None:
+                self.emit(self._result_message(mission, summary, recorder.source))
+
+        recorder.finish(outcome, then=announce)
+
+    def _result_message(self, mission: Mission, summary: Any, source: str) -> dict:
+        """Built on the writer thread once the episode is stored, so the rank is current."""
+        pool = self._writer.pool
+        standing = player_standing(pool, self.player.id, self.world)
+        return {
+            "type": "episode_end",
+            "outcome": mission.outcome,
+            "return": round(mission.total_return, 4),
+            "steps": mission.steps,
+            "episode_id": getattr(summary, "id", None),
+            "source": source,
+            **standing,
+        }
+
+    def _close(self) -> None:
+        self._end_recording("aborted")
+        self.closed = True
+        with self._views_lock:
+            self._views.clear()
+        self.env.close()
+
+    def _views_snapshot(self) -> list[SceneView]:
+        with self._views_lock:
+            return list(self._views)
+
+    def emit(self, message: dict) -> None:
+        try:
+            self.send(json.dumps(message))
+        except Exception:  # a vanished client must not stop the tick thread
+            log.debug("dropping a message for a closed session %s", self.id)
+
+
+def player_standing(pool, player_id: int, world: str) -> dict:
+    """The player's best score and rank on a world's leaderboard (None when unranked)."""
+    for row in pool.leaderboard(world, limit=10_000):
+        if row.player_id == player_id:
+            return {"rank": row.rank, "best": round(float(row.best_return), 4)}
+    return {"rank": None, "best": None}
+
+
+class SessionManager:
+    """Holds every session of this server and the tick thread that steps them."""
+
+    def __init__(
+        self,
+        pool,
+        *,
+        max_players: int,
+        make_env: Callable[[str], Any],
+        sim_version: str,
+        config: GameServerConfig = GAME,
+    ) -> None:
+        self.pool = pool
+        self.max_players = max_players
+        self.config = config
+        self.writer = StepWriter(pool)
+        self._make_env = make_env
+        self._sim_version = sim_version
+        self._sessions: dict[str, GameSession] = {}
+        self._reserved = 0
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._rng = np.random.default_rng()
+        self.tick_times = deque(maxlen=1000)
+        """Seconds each tick-thread pass took, for the benchmark and the health figures."""
+        self._thread = threading.Thread(target=self._run, name="navcoach-ticks", daemon=True)
+        self._thread.start()
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._sessions)
+
+    def get(self, session_id: str) -> GameSession | None:
+        with self._lock:
+            return self._sessions.get(session_id)
+
+    def open(
+        self, player: PlayerInfo, world: str, send: Callable[[str], None], driver: str = "human"
+    ) -> GameSession:
+        """Build a world for a new player (blocking: call it from a worker thread)."""
+        with self._lock:
+            if len(self._sessions) + self._reserved >= self.max_players:
+                raise ServerFull(
+                    f"The server is full: it holds {self.max_players} players at once. "
+                    "Please try again in a few minutes."
+                )
+            self._reserved += 1
+        try:
+            env = self._make_env(world)
+            session = GameSession(
+                env=env,
+                player=player,
+                driver=driver,
+                send=send,
+                writer=self.writer,
+                sim_version=self._sim_version,
+                config=self.config,
+                rng=np.random.default_rng(self._rng.integers(SEED_RANGE)),
+            )
+            session.command("new_mission")
+            with self._lock:
+                self._sessions[session.id] = session
+        finally:
+            with self._lock:
+                self._reserved -= 1
+        return session
+
+    def close(self, session: GameSession) -> None:
+        """The player left: the tick thread aborts the running episode and frees the world."""
+        session.command("close")
+
+    def _run(self) -> None:
+        resolution = self.config.tick_resolution_s
+        while not self._stop.is_set():
+            started = time.monotonic()
+            with self._lock:
+                sessions = list(self._sessions.values())
+            for session in sessions:
+                try:
+                    session.tick(time.monotonic())
+                except Exception:
+                    log.exception("session %s failed; closing it", session.id)
+                    session.command("close")
+                    session.emit({"type": "error", "code": "internal", "message": "game error"})
+                if session.closed:
+                    with self._lock:
+                        self._sessions.pop(session.id, None)
+            elapsed = time.monotonic() - started
+            self.tick_times.append(elapsed)
+            time.sleep(max(0.0, resolution - elapsed))
+
+    def shutdown(self) -> None:
+        """Abort every running episode (steps kept), then stop the thread and the writer."""
+        for session in list(self._sessions.values()):
+            session.command("close")
+        deadline = time.monotonic() + 5.0
+        while len(self) and time.monotonic() < deadline:
+            time.sleep(self.config.tick_resolution_s)
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.writer.close()

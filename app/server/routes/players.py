@@ -1,0 +1,46 @@
+"""Players: ``POST /api/players`` picks a display name and returns the token the browser keeps
+(localStorage) to continue as the same player; ``GET /api/players/me`` reads it back."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Header, Request
+from pydantic import BaseModel, Field
+
+from app.server.errors import NotFound
+
+router = APIRouter(prefix="/api/players", tags=["players"])
+
+TOKEN_HEADER = "X-Player-Token"
+
+
+class NewPlayer(BaseModel):
+    name: str = Field(min_length=1, max_length=200, description="display name, shown escaped")
+
+
+class PlayerOut(BaseModel):
+    id: int
+    name: str
+
+
+class NewPlayerOut(PlayerOut):
+    token: str = Field(description="keep it: the only copy; it identifies the player later")
+
+
+@router.post("", response_model=NewPlayerOut, status_code=201)
+def create_player(body: NewPlayer, request: Request) -> NewPlayerOut:
+    """A new player with a display name (trimmed; the pool refuses empty or control chars)."""
+    player = request.app.state.pool.create_player(body.name)
+    return NewPlayerOut(id=player.id, name=player.name, token=player.token)
+
+
+@router.get("/me", response_model=PlayerOut)
+def me(
+    request: Request, token: Annotated[str | None, Header(alias=TOKEN_HEADER)] = None
+) -> PlayerOut:
+    """The player a stored token belongs to (404 when the token is unknown)."""
+    player = request.app.state.pool.player_by_token(token or "")
+    if player is None:
+        raise NotFound("unknown player token; choose a name again")
+    return PlayerOut(id=player.id, name=player.name)

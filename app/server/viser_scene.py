@@ -1,0 +1,195 @@
+"""The 3-D view: a viser server inside this process, one private scene per game session.
+
+viser listens on loopback only; browsers reach it through ``viser_relay``, which opens the
+upstream websocket with the session id in a header. viser has no public way to see a
+connection's request, so ``_session_of`` reads it from the websocket viser keeps for each
+client (``viser==1.1.1`` is pinned; ``tests/server/test_viser_scene.py`` fails if that moves).
+Everything is drawn through ``ClientHandle.scene``, so a player sees only their own robot.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+
+from app.server.game_config import GAME, GameServerConfig
+
+log = logging.getLogger("navcoach.server.viser")
+
+SESSION_HEADER = "X-Navcoach-Session"
+
+
+@dataclass(frozen=True)
+class Palette:
+    ground: tuple[int, int, int] = (236, 238, 241)
+    obstacle: tuple[int, int, int] = (120, 132, 150)
+    wall: tuple[int, int, int] = (90, 98, 112)
+    robot: tuple[int, int, int] = (40, 110, 220)
+    robot_nose: tuple[int, int, int] = (250, 250, 250)
+    goal: tuple[int, int, int] = (225, 30, 30)
+    ray_free: tuple[int, int, int] = (60, 190, 90)
+    ray_hit: tuple[int, int, int] = (240, 140, 20)
+
+
+PALETTE = Palette()
+ROBOT_HEIGHT = 0.19
+RAY_THICKNESS = 0.012
+
+
+def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
+    return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+
+
+class RobotView:
+    """One viser client's drawing of one session; ``reset``/``update`` come from the tick
+    thread (viser handles queue their messages thread-safely)."""
+
+    def __init__(
+        self, client: viser.ClientHandle, static: dict, config: GameServerConfig = GAME
+    ) -> None:
+        self.client = client
+        self._config = config
+        self._lock = threading.Lock()
+        scene = client.scene
+        scene.set_up_direction("+z")
+        self._draw_world(scene, static)
+        length, width = (float(v) for v in static["robot"]["footprint"])
+        self._robot = scene.add_frame("/robot", show_axes=False)
+        scene.add_box(
+            "/robot/body",
+            color=PALETTE.robot,
+            dimensions=(length, width, ROBOT_HEIGHT),
+            position=(0.0, 0.0, ROBOT_HEIGHT / 2),
+        )
+        scene.add_box(
+            "/robot/nose",
+            color=PALETTE.robot_nose,
+            dimensions=(length * 0.25, width * 0.5, 0.02),
+            position=(length * 0.35, 0.0, ROBOT_HEIGHT + 0.01),
+        )
+        self._goal = scene.add_icosphere("/goal", radius=0.25, color=PALETTE.goal)
+        self._rays: viser.LineSegmentsHandle | None = None
+
+    def _draw_world(self, scene, static: dict) -> None:
+        (x0, x1), (y0, y1) = static["bounds"]["x"], static["bounds"]["y"]
+        scene.add_grid(
+            "/ground",
+            width=float(x1 - x0),
+            height=float(y1 - y0),
+            position=((x0 + x1) / 2, (y0 + y1) / 2, 0.0),
+            plane_color=PALETTE.ground,
+            plane_opacity=1.0,
+        )
+        solids = [(o, PALETTE.obstacle) for o in static["obstacles"]]
+        solids += [(w, PALETTE.wall) for w in static["walls"]]
+        for index, (solid, color) in enumerate(solids):
+            name = f"/world/solid_{index}"
+            position = tuple(float(x) for x in solid["position"])
+            wxyz = yaw_wxyz(float(solid["yaw"]))
+            shape = solid["shape"]
+            if shape == "box":
+                size = tuple(float(x) for x in solid["size"])
+                scene.add_box(name, color=color, dimensions=size, position=position, wxyz=wxyz)
+            elif shape == "cylinder":
+                scene.add_cylinder(
+                    name,
+                    radius=float(solid["radius"]),
+                    height=float(solid["height"]),
+                    color=color,
+                    position=position,
+                    wxyz=wxyz,
+                )
+            elif shape == "sphere":
+                scene.add_icosphere(
+                    name, radius=float(solid["radius"]), color=color, position=position
+                )
+
+    def reset(self, state: dict) -> None:
+        goal = state["goal"]
+        with self._lock:
+            self._goal.radius = float(state["goal_radius"])
+            self._goal.position = (float(goal[0]), float(goal[1]), 0.25)
+        self.update(state)
+
+    def update(self, state: dict) -> None:
+        x, y, yaw = (float(v) for v in state["pose"])
+        rays = state["rays"]
+        points = np.stack(
+            [np.asarray(rays["origin"], np.float32), np.asarray(rays["end"], np.float32)], axis=1
+        )
+        colors = np.where(
+            np.asarray(rays["hit"], bool)[:, None, None],
+            np.asarray(PALETTE.ray_hit, np.uint8),
+            np.asarray(PALETTE.ray_free, np.uint8),
+        ).repeat(2, axis=1)
+        camera = self.client.camera
+        behind = self._config.camera_distance
+        with self._lock, self.client.atomic():
+            self._robot.position = (x, y, 0.0)
+            self._robot.wxyz = yaw_wxyz(yaw)
+            if self._rays is None:
+                self._rays = self.client.scene.add_line_segments(
+                    "/rays", points=points, colors=colors, thickness=RAY_THICKNESS
+                )
+            else:
+                self._rays.points = points
+                self._rays.colors = colors
+            camera.look_at = (x, y, 0.0)
+            camera.position = (
+                x - behind * math.cos(yaw),
+                y - behind * math.sin(yaw),
+                self._config.camera_height,
+            )
+
+
+class ViserHub:
+    """Owns the loopback viser server and binds each of its clients to a game session."""
+
+    def __init__(self, lookup: Callable[[str], object | None]) -> None:
+        self._lookup = lookup
+        self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        self.server.gui.configure_theme(show_logo=False, show_share_button=False)
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
+        self._views: dict[int, tuple[object, RobotView]] = {}
+        self._lock = threading.Lock()
+
+    @property
+    def upstream_url(self) -> str:
+        return f"ws://127.0.0.1:{self.server.get_port()}"
+
+    @property
+    def subprotocol(self) -> str:
+        return f"viser-v{viser.__version__}"
+
+    def _session_of(self, client: viser.ClientHandle) -> str | None:
+        connection = self.server._websock_server._live_connections.get(client.client_id)
+        if connection is None or connection.request is None:
+            return None
+        return connection.request.headers.get(SESSION_HEADER)
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        session = self._lookup(self._session_of(client) or "")
+        if session is None:
+            log.warning("viser client %s has no game session; ignoring it", client.client_id)
+            return
+        view = RobotView(client, session.static_scene)
+        with self._lock:
+            self._views[client.client_id] = (session, view)
+        session.attach_view(view)
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            entry = self._views.pop(client.client_id, None)
+        if entry is not None:
+            session, view = entry
+            session.detach_view(view)
+
+    def stop(self) -> None:
+        self.server.stop()

@@ -1,0 +1,75 @@
+"""A real navcoach server (uvicorn in a thread, free loopback port) for the game tests."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import uvicorn
+
+from app.server.main import create_app
+from app.settings import Settings
+
+START_TIMEOUT_S = 30.0
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@contextmanager
+def running_server(data_dir: Path, *, max_players: int = 8, database_url: str | None = None):
+    """Yields (base_url, app) while the server runs; shuts it down (lifespan included)."""
+    settings = Settings(
+        data_dir=data_dir,
+        database_url=database_url or f"sqlite:///{data_dir / 'navcoach.db'}",
+        operator_token="test-operator-token",
+        max_players=max_players,
+    )
+    app = create_app(settings)
+    port = free_port()
+    server = uvicorn.Server(
+        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", ws_max_size=2**20)
+    )
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while not server.started:
+        if not thread.is_alive() or time.monotonic() > deadline:
+            raise RuntimeError("the test server did not start")
+        time.sleep(0.05)
+    try:
+        yield f"http://127.0.0.1:{port}", app
+    finally:
+        server.should_exit = True
+        thread.join(timeout=15)
+
+
+def wait_for(predicate, timeout: float = 10.0):
+    """Poll until ``predicate()`` is truthy (stored steps arrive from the writer thread)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError("condition not met in time")
+
+
+def stored_transitions(pool, sources=None) -> int:
+    return sum(len(batch.ids) for batch in pool.read_transitions(sources=sources))
+
+
+def ended_episodes(pool, n: int) -> list[dict]:
+    """Wait until ``n`` episodes are closed; returns them, newest first."""
+
+    def ended() -> list[dict] | None:
+        episodes = [e for e in pool.recent_episodes(50) if e["outcome"]]
+        return episodes if len(episodes) >= n else None
+
+    return wait_for(ended)

@@ -1,0 +1,189 @@
+// The game page: owns the keyboard (viser's camera never sees W/A/S/D or the arrows), sends
+// control messages over /ws/control while keys or pad buttons are held, and draws the HUD
+// from the server's state messages. The 3-D view is viser's client in the iframe.
+"use strict";
+
+const TOKEN_KEY = "navcoach.token";
+const RESEND_MS = 100; // while held; the server halts the robot after 300 ms without input
+const CREEP = 0.3; // S / down: slow forward, for tight spots
+const KEYS = {
+  KeyW: "up", ArrowUp: "up", KeyS: "down", ArrowDown: "down",
+  KeyA: "left", ArrowLeft: "left", KeyD: "right", ArrowRight: "right",
+};
+const OUTCOME_TEXT = {
+  arrived: "Goal reached!", collided: "Crashed into an obstacle", timeout: "Out of time",
+};
+
+const $ = (id) => document.getElementById(id);
+const held = new Set();
+const game = { socket: null, seq: 0, state: null, mission: null, welcome: null, mode: "human" };
+window.navcoach = game; // read by the browser test
+
+function send(message) {
+  if (game.socket && game.socket.readyState === WebSocket.OPEN) {
+    game.socket.send(JSON.stringify(message));
+  }
+}
+
+function action() {
+  const v = held.has("up") ? 1 : held.has("down") ? CREEP : 0;
+  const w = (held.has("left") ? 1 : 0) - (held.has("right") ? 1 : 0);
+  return { v, w };
+}
+
+function sendControl() {
+  if (held.size === 0) return send({ type: "stop" });
+  const { v, w } = action();
+  send({ type: "input", v, w, seq: ++game.seq, t: Date.now() });
+}
+
+function press(dir, down) {
+  const had = held.has(dir);
+  if (down) held.add(dir); else held.delete(dir);
+  if (had !== down) sendControl();
+  for (const b of document.querySelectorAll(`#pad [data-dir="${dir}"]`)) {
+    b.classList.toggle("held", held.has(dir));
+  }
+}
+
+function releaseAll() {
+  for (const dir of [...held]) press(dir, false);
+}
+
+function onKey(event) {
+  const dir = KEYS[event.code];
+  if (!dir) return;
+  event.preventDefault();
+  event.stopImmediatePropagation();
+  if (!event.repeat) press(dir, event.type === "keydown");
+}
+
+function captureKeys(target) {
+  target.addEventListener("keydown", onKey, true);
+  target.addEventListener("keyup", onKey, true);
+  target.addEventListener("blur", releaseAll);
+}
+
+function setupPad() {
+  for (const button of document.querySelectorAll("#pad button")) {
+    const dir = button.dataset.dir;
+    button.addEventListener("pointerdown", (e) => {
+      button.setPointerCapture(e.pointerId);
+      press(dir, true);
+    });
+    for (const type of ["pointerup", "pointercancel", "lostpointercapture"]) {
+      button.addEventListener(type, () => press(dir, false));
+    }
+  }
+}
+
+function text(id, value) {
+  $(id).textContent = value;
+}
+
+function fmt(x, digits = 2) {
+  return x === null || x === undefined ? "–" : Number(x).toFixed(digits);
+}
+
+function showStanding(message) {
+  text("hud-best", message.best === null ? "no score yet" : `${fmt(message.best, 1)} / #${message.rank}`);
+}
+
+function onState(state) {
+  game.state = state;
+  text("hud-reward", fmt(state.reward));
+  text("hud-return", fmt(state.return, 1));
+  text("hud-steps", state.step);
+  text("hud-time", `${fmt(state.time_left, 1)} s`);
+  text("hud-goal", `${fmt(state.goal_distance)} m`);
+  text("hud-pose", state.pose.map((x) => fmt(x)).join(", "));
+  text("hud-mode", state.mode === "agent" ? "AI" : "you");
+  const list = $("hud-components");
+  list.replaceChildren();
+  for (const [name, value] of Object.entries(state.components)) {
+    if (value === 0) continue;
+    const item = document.createElement("li");
+    item.textContent = `${name} ${fmt(value)}`;
+    list.append(item);
+  }
+}
+
+function onMission(mission) {
+  game.mission = mission;
+  game.state = null;
+  $("result").hidden = true;
+  text("hud-return", "0");
+  text("hud-steps", "0");
+  text("hud-time", `${fmt(mission.max_steps * mission.control_dt, 1)} s`);
+  text("hud-pose", mission.pose.map((x) => fmt(x)).join(", "));
+  text("hud-mode", mission.mode === "agent" ? "AI" : "you");
+  text("hud-notice", "Hold W or the arrow keys to drive.");
+}
+
+function onEnd(end) {
+  game.lastEnd = end;
+  showStanding(end);
+  text("result-title", OUTCOME_TEXT[end.outcome] || end.outcome);
+  const rank = end.rank === null ? "not ranked yet" : `your rank: #${end.rank}`;
+  const who = end.source === "agent" ? "The AI drove this one. " : "";
+  text("result-detail", `${who}Return ${fmt(end.return, 1)} in ${end.steps} steps; ` +
+    `best ${fmt(end.best, 1)}, ${rank}.`);
+  $("result").hidden = false;
+  releaseAll();
+}
+
+function onMessage(event) {
+  const message = JSON.parse(event.data);
+  switch (message.type) {
+    case "welcome":
+      game.welcome = message;
+      text("hud-player", message.player.name);
+      text("hud-world", message.world);
+      showStanding(message);
+      $("view").src = message.view;
+      break;
+    case "mission": onMission(message); break;
+    case "state": onState(message); break;
+    case "episode_end": onEnd(message); break;
+    case "notice":
+      text("hud-notice", message.message);
+      text("hud-mode", message.mode === "agent" ? "AI" : "you");
+      break;
+    case "error": text("hud-notice", message.message); game.error = message; break;
+  }
+}
+
+function connect() {
+  const token = localStorage.getItem(TOKEN_KEY);
+  const world = new URLSearchParams(location.search).get("world") || "cluttered";
+  if (!token) {
+    location.href = "/";
+    return;
+  }
+  const scheme = location.protocol === "https:" ? "wss:" : "ws:";
+  const socket = new WebSocket(`${scheme}//${location.host}/ws/control`);
+  game.socket = socket;
+  socket.addEventListener("open", () => send({ type: "join", token, world }));
+  socket.addEventListener("message", onMessage);
+  socket.addEventListener("close", (event) => {
+    game.closed = event.code;
+    if (event.code === 4401) location.href = "/";
+    else if (!game.error) text("hud-notice", "Disconnected from the server; reload to play again.");
+  });
+}
+
+captureKeys(window);
+$("view").addEventListener("load", () => {
+  try {
+    captureKeys($("view").contentWindow); // same origin: keys pressed inside the 3-D view
+  } catch (err) {
+    console.warn("cannot capture keys inside the view", err);
+  }
+});
+document.addEventListener("visibilitychange", () => { if (document.hidden) releaseAll(); });
+setInterval(() => { if (held.size) sendControl(); }, RESEND_MS);
+setupPad();
+$("new-mission").addEventListener("click", () => send({ type: "new_mission" }));
+$("next-mission").addEventListener("click", () => send({ type: "new_mission" }));
+$("watch-ai").addEventListener("click", () => send({ type: "watch_ai" }));
+connect();
