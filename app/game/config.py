@@ -116,7 +116,8 @@ class EnvConfig(_Section):
     """Physics substeps per simulated second; control_dt * physics_hz must be an integer."""
     solver_iterations: int = 10
     """Constraint solver iterations per substep (pybullet's default is 50; 10 is plenty for
-    four wheel/caster contacts on flat ground and keeps a control step cheap)."""
+    four wheel/caster contacts on flat ground and keeps a control step cheap; the price is a
+    creep below 1 mm/s while the robot is commanded to stand still)."""
     max_steps: int = 500
     """Steps after which an episode is truncated (a time limit, never a terminal state)."""
     sample_attempts: int = 2000
