@@ -35,18 +35,33 @@ def describe() -> dict:
         "obs_dim": OBS_DIM,
         "act_dim": ACT_DIM,
         "observation": [
-            {"index": f"0:{N_BEAMS}", "name": "laser", "scale": "range / range_max",
-             "order": "-90 deg (right) .. +90 deg (left)"},
-            {"index": GOAL_DISTANCE, "name": "goal_distance",
-             "scale": f"metres / {GOAL_DISTANCE_SCALE}, clipped to [0, 1]"},
+            {
+                "index": f"0:{N_BEAMS}",
+                "name": "laser",
+                "scale": "range / range_max",
+                "order": "-90 deg (right) .. +90 deg (left)",
+            },
+            {
+                "index": GOAL_DISTANCE,
+                "name": "goal_distance",
+                "scale": f"metres / {GOAL_DISTANCE_SCALE}, clipped to [0, 1]",
+            },
             {"index": GOAL_HEADING, "name": "goal_heading", "scale": "radians / pi, [-1, 1]"},
             {"index": PREV_V, "name": "prev_v", "scale": "m/s / v_max, [0, 1]"},
             {"index": PREV_W, "name": "prev_w", "scale": "rad/s / w_max, [-1, 1]"},
         ],
         "action": [
-            {"index": 0, "name": "v_fraction", "range": [ACTION_LOW[0], ACTION_HIGH[0]],
-             "scale": "times v_max (m/s)"},
-            {"index": 1, "name": "w_fraction", "range": [ACTION_LOW[1], ACTION_HIGH[1]],
-             "scale": "times w_max (rad/s)"},
+            {
+                "index": 0,
+                "name": "v_fraction",
+                "range": [ACTION_LOW[0], ACTION_HIGH[0]],
+                "scale": "times v_max (m/s)",
+            },
+            {
+                "index": 1,
+                "name": "w_fraction",
+                "range": [ACTION_LOW[1], ACTION_HIGH[1]],
+                "scale": "times w_max (rad/s)",
+            },
         ],
     }
