@@ -9,11 +9,10 @@ Set ``NAVCOACH_TEST_PG_URL`` to use another server.
 from __future__ import annotations
 
 import os
-import uuid
 from collections.abc import Iterator
+from contextlib import ExitStack
 
 import pytest
-from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import OperationalError
 
@@ -29,24 +28,18 @@ def sqlite_url(tmp_path) -> str:
 @pytest.fixture
 def pg_url() -> Iterator[str]:
     """A URL whose connections live in a fresh schema of the ``test`` database."""
-    admin = create_engine(PG_URL, isolation_level="AUTOCOMMIT", connect_args={"connect_timeout": 3})
-    schema = f"t_{uuid.uuid4().hex[:12]}"
-    try:
-        with admin.connect() as conn:
-            conn.execute(text(f'CREATE SCHEMA "{schema}"'))
-    except OperationalError as exc:
-        admin.dispose()
-        reason = f"PostgreSQL unreachable at {make_url(PG_URL).render_as_string()}: {exc.orig}"
-        if REQUIRE_PG:
-            pytest.fail(f"{reason} (NAVCOACH_TEST_REQUIRE_PG=1)")
-        pytest.skip(reason)
-    url = make_url(PG_URL).update_query_dict({"options": f"-csearch_path={schema}"})
-    try:
-        yield url.render_as_string(hide_password=False)
-    finally:
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
-        admin.dispose()
+    from app.storage.scratch import throwaway_schema
+
+    with ExitStack() as stack:
+        try:
+            url = stack.enter_context(throwaway_schema(PG_URL))
+        except OperationalError as exc:
+            where = make_url(PG_URL).render_as_string()
+            reason = f"PostgreSQL unreachable at {where}: {exc.orig}"
+            if REQUIRE_PG:
+                pytest.fail(f"{reason} (NAVCOACH_TEST_REQUIRE_PG=1)")
+            pytest.skip(reason)
+        yield url
 
 
 @pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])

@@ -340,27 +340,30 @@ class Pool:
         )
         query = select(
             TRANSITIONS.c.id,
+            TRANSITIONS.c.episode_id,
             TRANSITIONS.c.obs,
             TRANSITIONS.c.action,
             TRANSITIONS.c.reward,
             TRANSITIONS.c.next_obs,
             TRANSITIONS.c.terminated,
             TRANSITIONS.c.truncated,
-            EPISODES.c.source,
-        ).join(EPISODES, EPISODES.c.id == TRANSITIONS.c.episode_id)
+        )
+        chosen = []
         if sources is not None:
             wanted = [validation.choice("sources", s, SOURCES) for s in sources]
-            query = query.where(EPISODES.c.source.in_(wanted))
+            chosen.append(EPISODES.c.source.in_(wanted))
         if world is not None:
-            query = query.where(EPISODES.c.world == self._world(world))
+            chosen.append(EPISODES.c.world == self._world(world))
+        if chosen:
+            query = query.where(TRANSITIONS.c.episode_id.in_(select(EPISODES.c.id).where(*chosen)))
         query = query.order_by(TRANSITIONS.c.id).limit(chunk_size)
         watermark = after_id
         while True:
             with self.engine.connect() as conn:
-                rows = conn.execute(query.where(TRANSITIONS.c.id > watermark)).all()
-            if not rows:
-                return
-            batch = _decode(rows)
+                rows = _fetch_raw(conn, query.where(TRANSITIONS.c.id > watermark))
+                if not rows:
+                    return
+                batch = _decode(rows, _sources_of(conn, rows))
             yield batch
             if len(rows) < chunk_size:
                 return
@@ -716,11 +719,42 @@ def _episode_dict(row) -> dict:
     }
 
 
-def _decode(rows) -> TransitionBatch:
+def _fetch_raw(conn: Connection, query) -> list[tuple]:
+    """Plain DB-API tuples for the hot tailing query: no per-row result processing.
+
+    Safe here because every selected column is already what the driver returns (ints,
+    floats, bytes, booleans as 0/1) and every parameter is an int or a string.
+    """
+    compiled = query.compile(dialect=conn.dialect, compile_kwargs={"render_postcompile": True})
+    params = compiled.construct_params()
+    args = tuple(params[k] for k in compiled.positiontup) if compiled.positional else params
+    cursor = conn.connection.driver_connection.cursor()
+    try:
+        cursor.execute(compiled.string, args)
+        return cursor.fetchall()
+    finally:
+        cursor.close()
+
+
+def _sources_of(conn: Connection, rows: list[tuple]) -> tuple[np.ndarray, np.ndarray]:
+    """(episode ids sorted, their sources) for the episodes of ``rows``: one small query
+    instead of a join and a Python string per transition."""
+    episode_ids = [row[1] for row in rows]
+    query = (
+        select(EPISODES.c.id, EPISODES.c.source)
+        .where(EPISODES.c.id.between(min(episode_ids), max(episode_ids)))
+        .order_by(EPISODES.c.id)
+    )
+    found = conn.execute(query).all()
+    return np.array([r[0] for r in found], dtype=np.int64), np.array([r[1] for r in found])
+
+
+def _decode(rows: list[tuple], sources: tuple[np.ndarray, np.ndarray]) -> TransitionBatch:
     """Rows to arrays with one join and one ``frombuffer`` per column, not per-row numpy."""
     n = len(rows)
-    ids, obs, actions, rewards, next_obs, terminated, truncated, source = zip(*rows, strict=True)
-    source_arr = np.array(source)
+    ids, episodes, obs, actions, rewards, next_obs, terminated, truncated = zip(*rows, strict=True)
+    episode_ids, episode_sources = sources
+    source = episode_sources[np.searchsorted(episode_ids, np.array(episodes, dtype=np.int64))]
     return TransitionBatch(
         ids=np.array(ids, dtype=np.int64),
         obs=np.frombuffer(bytearray().join(obs), dtype=np.float32).reshape(n, OBS_DIM),
@@ -729,6 +763,6 @@ def _decode(rows) -> TransitionBatch:
         next_obs=np.frombuffer(bytearray().join(next_obs), dtype=np.float32).reshape(n, OBS_DIM),
         terminated=np.array(terminated, dtype=np.bool_),
         truncated=np.array(truncated, dtype=np.bool_),
-        source=source_arr,
-        is_demo=np.isin(source_arr, DEMO_SOURCES),
+        source=source,
+        is_demo=np.isin(source, DEMO_SOURCES),
     )
