@@ -21,6 +21,8 @@ log = logging.getLogger(__name__)
 
 INTERNAL_ERROR_MESSAGE = "internal server error; the operator can find the cause in the server log"
 ERROR_SCHEMA_NAME = "Error"
+MAX_ECHO = 80
+"""Characters of a rejected value repeated in the error message."""
 
 
 class ErrorBody(BaseModel):
@@ -46,7 +48,9 @@ def _describe_validation(exc: RequestValidationError) -> str:
     parts = []
     for err in exc.errors():
         where = ".".join(str(p) for p in err.get("loc", ()))
-        parts.append(f"{where}: {err.get('msg', 'invalid')}")
+        given = err.get("input")
+        shown = f" (got {given!r})" if isinstance(given, str | int | float) else ""
+        parts.append(f"{where}: {err.get('msg', 'invalid')}{shown[:MAX_ECHO]}")
     return "bad parameters: " + "; ".join(parts) if parts else "bad parameters"
 
 
@@ -86,7 +90,7 @@ def _openapi_with_json_errors(app: FastAPI) -> dict:
             responses = operation.setdefault("responses", {})
             if responses.pop("422", None) is not None:
                 responses["400"] = {"description": "Bad parameters", **error}
-            responses["default"] = {"description": "Error (401/403/404/409/410/500)", **error}
+            responses["default"] = {"description": "Error (401/403/404/409/500)", **error}
     for name in ("HTTPValidationError", "ValidationError"):
         schemas.pop(name, None)
     app.openapi_schema = spec

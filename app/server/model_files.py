@@ -12,8 +12,10 @@ import json
 import threading
 from pathlib import Path
 
-from fastapi import HTTPException, Request
+from fastapi import Request
 from fastapi.responses import FileResponse
+
+from app.server.errors import NotFound
 
 FORMATS = ("onnx", "torchscript", "state_dict")
 SUFFIX = {"onnx": ".onnx", "torchscript": ".ts.pt", "state_dict": ".state_dict.pt"}
@@ -33,16 +35,15 @@ def downloads(checkpoint: dict) -> dict[str, str]:
 def _checkpoint_path(checkpoint: dict) -> Path:
     path = Path(checkpoint["path"])
     if not path.is_file():
-        raise HTTPException(
-            status_code=410, detail=f"checkpoint {checkpoint['id']} file is missing on this server"
-        )
+        raise NotFound(f"checkpoint {checkpoint['id']}'s file {path.name} is not on this server")
     return path
 
 
 def checkpoint_card(request: Request, checkpoint: dict) -> dict:
+    path = _checkpoint_path(checkpoint)
     from app.learner.policy import load_policy
 
-    policy = load_policy(_checkpoint_path(checkpoint))
+    policy = load_policy(path)
     run = request.app.state.pool.get_run(checkpoint["run_id"]) or {}
     return {
         **policy.card,

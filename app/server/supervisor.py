@@ -118,8 +118,8 @@ def read_tail(path: Path, chars: int) -> str:
 
 
 def pid_runs_learner(pid: int, run_id: int) -> bool:
-    """True when ``pid`` is alive and (where /proc shows it) is the learner of ``run_id``,
-    so a recycled pid is not mistaken for a live run."""
+    """True when ``pid`` is alive and (where /proc shows it) runs ``learn`` (for ``run_id``
+    when its command line names one), so a recycled pid is not taken for a live run."""
     cmdline = Path(f"/proc/{pid}/cmdline")
     if not cmdline.parent.parent.exists():
         return _pid_alive(pid)
@@ -127,7 +127,12 @@ def pid_runs_learner(pid: int, run_id: int) -> bool:
         args = cmdline.read_bytes().split(b"\0")
     except OSError:
         return False
-    return b"learn" in args and str(run_id).encode() in args
+    if b"learn" not in args:
+        return False
+    if b"--run-id" in args:
+        named = args.index(b"--run-id") + 1
+        return named < len(args) and args[named] == str(run_id).encode()
+    return True
 
 
 @dataclass
@@ -149,13 +154,13 @@ class Supervisor:
         settings: Settings,
         config: SupervisorConfig | None = None,
         worlds: Callable[[], list[str]] | None = None,
-        command: Callable[[int, RunRequest, Settings], list[str]] = learner_command,
+        command: Callable[[int, RunRequest, Settings], list[str]] | None = None,
     ) -> None:
         self.pool = pool
         self.settings = settings
         self.config = config or SupervisorConfig()
         self._worlds = worlds or _game_worlds
-        self.command = command
+        self.command = command or learner_command
         """Builds the learner's argv; tests swap in a stand-in learner."""
         self._children: dict[int, _Child] = {}
         self._lock = threading.Lock()
@@ -170,7 +175,7 @@ class Supervisor:
         config = {**asdict(request), "host": self.host}
         run_id = self.pool.create_run(request.world, request.preset, config)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        log_path = self.log_dir / f"run-{run_id}.log"
+        log_path = self._log_path(run_id)
         env = {
             **os.environ,
             ENV_PREFIX + "DATA_DIR": str(self.settings.data_dir),
@@ -211,30 +216,37 @@ class Supervisor:
         self.pool.heartbeat(run_id, message="stop requested by the operator")
         _signal(child.pid, signal.SIGTERM)
 
+    def _log_path(self, run_id: int) -> Path:
+        return self.log_dir / f"run-{run_id}.log"
+
     def supervised(self) -> list[int]:
         with self._lock:
             return sorted(self._children)
 
     # -- watching ---------------------------------------------------------------------
     def recover(self) -> None:
-        """After a (re)start: adopt live learners of this host, fail the dead ones."""
+        """After a (re)start: adopt live learners of this host, fail the dead ones.
+
+        A pid is only judged on the host that recorded it (``config["host"]``, written by
+        ``start``); runs from elsewhere (another server, a learner started by hand) are judged
+        by their heartbeat alone.
+        """
         for run in self.pool.list_runs():
             if run["status"] not in ACTIVE:
                 continue
             run_id, pid = run["id"], run.get("pid")
-            config = run.get("config") or {}
-            if config.get("host", self.host) == self.host:
-                if pid and pid_runs_learner(pid, run_id):
-                    log_path = self.log_dir / f"run-{run_id}.log"
+            host = (run.get("config") or {}).get("host")
+            if pid and host == self.host:
+                if pid_runs_learner(pid, run_id):
                     with self._lock:
-                        self._children[run_id] = _Child(pid=pid, log_path=log_path)
+                        self._children[run_id] = _Child(pid=pid, log_path=self._log_path(run_id))
                     log.info("adopted live learner of run %d (pid %d)", run_id, pid)
                 else:
                     self._fail(run_id, f"learner process {pid} was gone when the server started")
-            else:
+            elif run["heartbeat_age_s"] > self.config.stale_after_s:
+                where = f"host {host}" if host else "its learner"
                 age = run["heartbeat_age_s"]
-                if age > self.config.stale_after_s:
-                    self._fail(run_id, f"no heartbeat from host {config['host']} for {age:.0f} s")
+                self._fail(run_id, f"no heartbeat from {where} for {age:.0f} s")
 
     def poll(self) -> None:
         """One pass over the children: notice the dead, enforce stop deadlines."""

@@ -9,6 +9,7 @@ from pydantic import BaseModel
 
 from app.server.errors import NotFound
 from app.server.pages import page, world_names
+from app.server.params import PlayerId
 
 router = APIRouter(tags=["leaderboard"])
 
@@ -61,7 +62,7 @@ def leaderboard(
 
 @router.get("/api/players/{player_id}/stats")
 def player_stats(
-    player_id: int, request: Request, history: Annotated[int, Query(ge=0, le=MAX_ROWS)] = 20
+    player_id: PlayerId, request: Request, history: Annotated[int, Query(ge=0, le=MAX_ROWS)] = 20
 ) -> dict:
     """A player's totals and best scores per world, with their newest episodes."""
     pool = request.app.state.pool

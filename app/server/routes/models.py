@@ -9,11 +9,12 @@ from fastapi.responses import FileResponse
 
 from app.server.errors import NotFound
 from app.server.model_files import FORMATS, actor_file, checkpoint_card
+from app.server.params import World
 
 router = APIRouter(prefix="/api/models", tags=["models"])
 
 Format = Literal[FORMATS]  # type: ignore[valid-type]
-WorldQuery = Annotated[str | None, Query(max_length=100, description="only this world's runs")]
+WorldQuery = Annotated[World | None, Query(description="only this world's runs")]
 
 
 def _latest(request: Request, world: str | None) -> dict:

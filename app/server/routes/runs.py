@@ -17,6 +17,7 @@ from pydantic import BaseModel, Field
 from app.server.auth import require_operator
 from app.server.errors import NotFound
 from app.server.model_files import FORMATS, actor_file, checkpoint_card, downloads
+from app.server.params import MAX_STEP, CheckpointId, JsonInt, RunId, World
 from app.server.supervisor import DEMO_SOURCES, PRESETS, RunNotActive, RunRequest, Supervisor
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -29,10 +30,10 @@ Format = Literal[FORMATS]  # type: ignore[valid-type]
 
 
 class RunStart(BaseModel):
-    world: str = Field(min_length=1, max_length=100, examples=["cluttered"])
+    world: World
     preset: Preset
-    steps: int = Field(ge=1, le=10_000_000, examples=[2000])
-    seed: int = Field(0, ge=0, le=MAX_SEED)
+    steps: JsonInt = Field(ge=1, le=10_000_000, examples=[2000])
+    seed: JsonInt = Field(0, ge=0, le=MAX_SEED)
     demo_sources: list[DemoSource] | None = Field(
         None, description="demonstration sources to learn from; omitted: the preset's default"
     )
@@ -55,8 +56,9 @@ class RunOut(BaseModel):
 class MetricsOut(BaseModel):
     run_id: int
     window: int
-    series: dict[str, list[tuple[int, float]]]
-    """name -> [(step, value)], ascending steps."""
+    series: dict[str, list[list[float]]] = Field(
+        description="metric name -> [[step, value], ...] in ascending steps"
+    )
 
 
 class CheckpointOut(BaseModel):
@@ -118,12 +120,12 @@ def start_run(body: RunStart, request: Request) -> RunOut:
 
 
 @router.get("/{run_id}", response_model=RunOut)
-def get_run(run_id: int, request: Request) -> RunOut:
+def get_run(run_id: RunId, request: Request) -> RunOut:
     return _run_out(get_run_or_404(request, run_id))
 
 
 @router.post("/{run_id}/stop", response_model=RunOut, dependencies=[Depends(require_operator)])
-def stop_run(run_id: int, request: Request) -> RunOut:
+def stop_run(run_id: RunId, request: Request) -> RunOut:
     """Ask the run's learner to stop (operator only); 409 when it is not running here."""
     get_run_or_404(request, run_id)
     try:
@@ -135,12 +137,14 @@ def stop_run(run_id: int, request: Request) -> RunOut:
 
 @router.get("/{run_id}/metrics", response_model=MetricsOut)
 def run_metrics(
-    run_id: int,
+    run_id: RunId,
     request: Request,
     names: Annotated[
         str | None, Query(max_length=2000, description="comma-separated metric names")
     ] = None,
-    after_step: Annotated[int, Query(ge=-1, description="only points after this step")] = -1,
+    after_step: Annotated[
+        int, Query(ge=-1, le=MAX_STEP, description="only points after this step")
+    ] = -1,
     window: Annotated[
         int, Query(ge=0, le=MAX_WINDOW, description="trailing mean over this many steps; 0: raw")
     ] = 0,
@@ -171,7 +175,7 @@ def get_checkpoint_or_404(request: Request, run_id: int, checkpoint_id: int) -> 
 
 
 @router.get("/{run_id}/checkpoints", response_model=list[CheckpointOut])
-def run_checkpoints(run_id: int, request: Request) -> list[CheckpointOut]:
+def run_checkpoints(run_id: RunId, request: Request) -> list[CheckpointOut]:
     get_run_or_404(request, run_id)
     return [_checkpoint_out(c) for c in request.app.state.pool.checkpoints(run_id)]
 
@@ -182,7 +186,7 @@ def run_checkpoints(run_id: int, request: Request) -> list[CheckpointOut]:
     responses={200: {"content": {"application/octet-stream": {}}}},
 )
 def checkpoint_actor(
-    run_id: int, checkpoint_id: int, request: Request, format: Format = "onnx"
+    run_id: RunId, checkpoint_id: CheckpointId, request: Request, format: Format = "onnx"
 ) -> FileResponse:
     """The checkpoint's actor as ONNX, TorchScript or a PyTorch state_dict; the model card
     is in the ``X-Model-Card`` header."""
@@ -191,6 +195,6 @@ def checkpoint_actor(
 
 
 @router.get("/{run_id}/checkpoints/{checkpoint_id}/card")
-def checkpoint_model_card(run_id: int, checkpoint_id: int, request: Request) -> dict:
+def checkpoint_model_card(run_id: RunId, checkpoint_id: CheckpointId, request: Request) -> dict:
     """Observation layout, action scaling, world, steps and evaluation results."""
     return checkpoint_card(request, get_checkpoint_or_404(request, run_id, checkpoint_id))
