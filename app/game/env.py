@@ -152,10 +152,11 @@ class NavEnv(gym.Env):
                 f"action must have shape ({layout.ACT_DIM},) [v_fraction, w_fraction], "
                 f"got shape {arr.shape}"
             )
-        if not np.isfinite(arr).all():
+        v, w = float(arr[0]), float(arr[1])
+        if not (math.isfinite(v) and math.isfinite(w)):
             raise ActionError(f"action must be finite, got {arr.tolist()}")
-        v = min(max(float(arr[0]), layout.ACTION_LOW[0]), layout.ACTION_HIGH[0])
-        w = min(max(float(arr[1]), layout.ACTION_LOW[1]), layout.ACTION_HIGH[1])
+        v = min(max(v, layout.ACTION_LOW[0]), layout.ACTION_HIGH[0])
+        w = min(max(w, layout.ACTION_LOW[1]), layout.ACTION_HIGH[1])
         return v, w
 
     def scene_static(self) -> dict[str, Any]:
@@ -196,6 +197,11 @@ class NavEnv(gym.Env):
                 "hit": self._hit.tolist(),
             },
         }
+
+    @property
+    def start_pose(self) -> tuple[float, float, float]:
+        """The exact (x, y, yaw) this episode started from, as given to the simulator."""
+        return self._sim.start
 
     @property
     def step_times(self):

@@ -47,9 +47,12 @@ class Simulator:
         self.client = BulletClient(connection_mode=pybullet.DIRECT)
         self.times = StepTimes()
         self.robot = -1
+        self.start = (0.0, 0.0, 0.0)
+        """The exact pose the robot was built at (a replay needs it bit for bit)."""
         self.solid_ids: frozenset[int] = frozenset()
         half_sep = config.robot.wheel_separation / 2
         self._wheel_factor = (1.0 / config.robot.wheel_radius, half_sep / config.robot.wheel_radius)
+        self._torques = [config.robot.wheel_max_torque] * len(WHEEL_JOINTS)
 
     def build(self, start: tuple[float, float, float]) -> None:
         """Rebuild the whole world with the robot resting at ``start`` (x, y, yaw)."""
@@ -65,13 +68,14 @@ class Simulator:
         plane = c.createCollisionShape(pybullet.GEOM_PLANE)
         c.createMultiBody(baseMass=0, baseCollisionShapeIndex=plane)
         self.solid_ids = frozenset(self._add_solid(s) for s in self.world.solids)
+        self.start = start
         x, y, yaw = start
         self.robot = c.loadURDF(
             str(ROBOT_URDF),
             basePosition=[x, y, self.config.robot.wheel_radius],
             baseOrientation=c.getQuaternionFromEuler([0, 0, yaw]),
         )
-        self._wheels = self._wheel_indices()
+        self.wheels = self._wheel_indices()
         # Velocity motors are on by default in pybullet; zero them so the robot starts still.
         self.drive(0.0, 0.0)
         self.times.clear()
@@ -115,18 +119,19 @@ class Simulator:
                 )
         return wheels
 
+    def wheel_speeds(self, v: float, w: float) -> list[float]:
+        """Left and right wheel speeds (rad/s) for body speed ``v`` (m/s) and turn rate ``w``."""
+        inv_r, half_sep_over_r = self._wheel_factor
+        return [v * inv_r - w * half_sep_over_r, v * inv_r + w * half_sep_over_r]
+
     def drive(self, v: float, w: float) -> None:
         """Set the wheel velocity motors for a body speed ``v`` (m/s) and turn rate ``w`` (rad/s)."""
-        inv_r, half_sep_over_r = self._wheel_factor
-        left = v * inv_r - w * half_sep_over_r
-        right = v * inv_r + w * half_sep_over_r
-        torque = self.config.robot.wheel_max_torque
         self.client.setJointMotorControlArray(
             self.robot,
-            self._wheels,
+            self.wheels,
             pybullet.VELOCITY_CONTROL,
-            targetVelocities=[left, right],
-            forces=[torque, torque],
+            targetVelocities=self.wheel_speeds(v, w),
+            forces=self._torques,
         )
 
     def advance(self) -> None:

@@ -1,0 +1,202 @@
+"""``navcoach bench sim``: control steps per second of ``NavEnv`` against bare pybullet.
+
+For each world the scripted demonstrator drives seeded episodes through ``NavEnv.step``
+(laser noise on, as in training). Each episode is then replayed in a second client with
+nothing but the same wheel commands, the same physics substeps and the same ray batch, the
+bare cost of the simulation. Physics is deterministic, so the replay follows the same
+trajectory, which is checked. Env and bare runs alternate episode by episode, so both see
+the same load on a shared machine. The process is pinned to one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import pybullet
+from tqdm import tqdm
+
+from app.game.demonstrator import ScriptedDemonstrator
+from app.game.env import NavEnv
+from app.game.sim import Simulator
+from app.game.worlds import list_worlds
+
+TARGET_STEPS_PER_S = 500.0
+TARGET_OVERHEAD = 0.30
+"""Largest allowed (env step time - bare time) / bare time."""
+DEFAULT_STEPS = 5000
+QUICK_STEPS = 800
+FIRST_SEED = 0
+
+
+@dataclass
+class Figures:
+    """Seconds summed over all measured control steps of one world."""
+
+    steps: int = 0
+    episodes: int = 0
+    env_total: float = 0.0
+    env_physics: float = 0.0
+    env_laser: float = 0.0
+    bare_physics: float = 0.0
+    bare_laser: float = 0.0
+    reset_total: float = 0.0
+    replay_matched: bool = True
+
+    @property
+    def bare_total(self) -> float:
+        return self.bare_physics + self.bare_laser
+
+    @property
+    def overhead(self) -> float:
+        return self.env_total / self.bare_total - 1.0
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--sim-steps",
+        type=int,
+        default=None,
+        help=f"control steps measured per world (default {DEFAULT_STEPS}, --quick {QUICK_STEPS})",
+    )
+    parser.add_argument(
+        "--sim-worlds", nargs="+", default=None, help="worlds to measure (default: all)"
+    )
+
+
+def run_bench(args: argparse.Namespace) -> str:
+    steps = args.sim_steps or (QUICK_STEPS if args.quick else DEFAULT_STEPS)
+    if steps < 1:
+        raise ValueError(f"--sim-steps must be >= 1, got {steps}")
+    worlds = args.sim_worlds or list_worlds()
+    core = _pin_to_one_core()
+    results = {world: measure(world, steps) for world in worlds}
+    return report(results, core)
+
+
+def measure(world: str, steps: int) -> Figures:
+    """Alternate env episodes and their bare replays until ``steps`` control steps ran."""
+    env = NavEnv(world)
+    bare = Simulator(env.world, env.config)
+    demo = ScriptedDemonstrator()
+    fig = Figures()
+    progress = tqdm(total=steps, desc=f"bench sim {world}", unit="step", file=sys.stderr)
+    try:
+        while fig.steps < steps:
+            t0 = time.perf_counter()
+            obs, info = env.reset(seed=FIRST_SEED + fig.episodes)
+            fig.reset_total += time.perf_counter() - t0
+            demo.reset()
+            start, commands, poses = env.start_pose, [], []
+            ended = False
+            while not ended and fig.steps + len(commands) < steps:
+                action = demo.act(obs)
+                t0 = time.perf_counter()
+                obs, _, terminated, truncated, step_info = env.step(action)
+                fig.env_total += time.perf_counter() - t0
+                commands.append(step_info["executed"])
+                poses.append(step_info["pose"])
+                ended = terminated or truncated
+            fig.env_physics += env.step_times.physics
+            fig.env_laser += env.step_times.laser
+            physics, laser, final = replay_bare(bare, start, commands, poses)
+            fig.bare_physics += physics
+            fig.bare_laser += laser
+            fig.replay_matched &= final == poses[-1][:2]
+            fig.steps += len(commands)
+            fig.episodes += 1
+            progress.update(len(commands))
+    finally:
+        progress.close()
+        env.close()
+        bare.close()
+    return fig
+
+
+def replay_bare(
+    sim: Simulator,
+    start: tuple[float, float, float],
+    commands: list[tuple[float, float]],
+    poses: list[tuple[float, float, float]],
+) -> tuple[float, float, tuple[float, float]]:
+    """Run the same wheel commands, substeps and ray batches with nothing else; return the
+    physics and laser seconds and the final (x, y) for the trajectory check."""
+    sim.build(start)
+    client, robot, wheels = sim.client, sim.robot, sim.wheels
+    targets = [sim.wheel_speeds(v, w) for v, w in commands]
+    rays = [sim.laser.rays(*pose) for pose in poses]
+    forces = [sim.config.robot.wheel_max_torque] * len(wheels)
+    substeps = range(sim.config.substeps)
+    step, motors, cast = (
+        client.stepSimulation,
+        client.setJointMotorControlArray,
+        client.rayTestBatch,
+    )
+    physics = laser = 0.0
+    clock = time.perf_counter
+    for target, (ray_from, ray_to) in zip(targets, rays, strict=True):
+        t0 = clock()
+        motors(robot, wheels, pybullet.VELOCITY_CONTROL, targetVelocities=target, forces=forces)
+        for _ in substeps:
+            step()
+        t1 = clock()
+        cast(ray_from, ray_to, numThreads=1)
+        t2 = clock()
+        physics += t1 - t0
+        laser += t2 - t1
+    x, y, _ = sim.pose()
+    return physics, laser, (x, y)
+
+
+def report(results: dict[str, Figures], core: str) -> str:
+    ms = 1e3
+    lines = [
+        f"Scripted demonstrator driving `NavEnv` (laser noise on), pinned to {core}; each",
+        "episode replayed as bare pybullet (same wheel commands, 24 substeps at 240 Hz and one",
+        "24-ray `rayTestBatch` per control step, nothing else) right after it, in the same process.",
+        "Times are per control step; resets are not control steps and are listed apart.",
+        "",
+        "| world | steps | env steps/s | env physics ms | env laser ms | env rest ms "
+        "| bare steps/s | bare physics ms | bare laser ms | env overhead vs bare | reset ms |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for world, f in results.items():
+        n = f.steps
+        rest = f.env_total - f.env_physics - f.env_laser
+        lines.append(
+            f"| {world} | {n} | {n / f.env_total:.0f} | {f.env_physics / n * ms:.3f} "
+            f"| {f.env_laser / n * ms:.3f} | {rest / n * ms:.3f} | {n / f.bare_total:.0f} "
+            f"| {f.bare_physics / n * ms:.3f} | {f.bare_laser / n * ms:.3f} "
+            f"| {f.overhead:+.1%} | {f.reset_total / f.episodes * ms:.1f} |"
+        )
+    lines += ["", "| target | world | measured | met |", "|---|---|---|---|"]
+    for world, f in results.items():
+        rate = f.steps / f.env_total
+        lines.append(
+            f"| >= {TARGET_STEPS_PER_S:.0f} control steps/s on one core | {world} "
+            f"| {rate:.0f} | {'yes' if rate >= TARGET_STEPS_PER_S else 'no'} |"
+        )
+        lines.append(
+            f"| env overhead < {TARGET_OVERHEAD:.0%} of bare cost | {world} "
+            f"| {f.overhead:+.1%} | {'yes' if f.overhead < TARGET_OVERHEAD else 'no'} |"
+        )
+    matched = all(f.replay_matched for f in results.values())
+    lines += [
+        "",
+        f"Bare replays ended where the env episodes ended (same trajectory): "
+        f"{'yes' if matched else 'NO - the comparison is not like for like'}.",
+    ]
+    return "\n".join(lines)
+
+
+def _pin_to_one_core() -> str:
+    """Pin this process to one CPU so the figure is a one-core figure."""
+    try:
+        cpu = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpu})
+    except (AttributeError, OSError):
+        return "no core (pinning unsupported)"
+    return f"CPU {cpu}"
