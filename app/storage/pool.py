@@ -17,7 +17,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from sqlalchemy import Connection, case, func, insert, select, update
+from sqlalchemy import Connection, Integer, LargeBinary, case, cast, func, insert, select, update
 from sqlalchemy.exc import SQLAlchemyError
 
 from app.game.layout import ACT_DIM, OBS_DIM
@@ -341,12 +341,14 @@ class Pool:
         query = select(
             TRANSITIONS.c.id,
             TRANSITIONS.c.episode_id,
-            TRANSITIONS.c.obs,
-            TRANSITIONS.c.action,
             TRANSITIONS.c.reward,
-            TRANSITIONS.c.next_obs,
-            TRANSITIONS.c.terminated,
-            TRANSITIONS.c.truncated,
+            # One blob and one int per row instead of three blobs and two booleans: fewer
+            # Python objects per row is most of what a chunk costs to fetch and decode.
+            cast(
+                TRANSITIONS.c.obs.concat(TRANSITIONS.c.action).concat(TRANSITIONS.c.next_obs),
+                LargeBinary,
+            ),
+            cast(TRANSITIONS.c.terminated, Integer) + 2 * cast(TRANSITIONS.c.truncated, Integer),
         )
         chosen = []
         if sources is not None:
@@ -750,19 +752,22 @@ def _sources_of(conn: Connection, rows: list[tuple]) -> tuple[np.ndarray, np.nda
 
 
 def _decode(rows: list[tuple], sources: tuple[np.ndarray, np.ndarray]) -> TransitionBatch:
-    """Rows to arrays with one join and one ``frombuffer`` per column, not per-row numpy."""
+    """Rows (id, episode, reward, obs|action|next_obs, flags) to arrays: one ``frombuffer``
+    over the joined blobs, one list per column, no per-row numpy."""
     n = len(rows)
-    ids, episodes, obs, actions, rewards, next_obs, terminated, truncated = zip(*rows, strict=True)
+    ids, episodes, rewards, blobs, flags = ([row[i] for row in rows] for i in range(5))
+    packed = np.frombuffer(b"".join(blobs), dtype=np.float32).reshape(n, 2 * OBS_DIM + ACT_DIM)
+    flag_arr = np.array(flags, dtype=np.int8)
     episode_ids, episode_sources = sources
     source = episode_sources[np.searchsorted(episode_ids, np.array(episodes, dtype=np.int64))]
     return TransitionBatch(
         ids=np.array(ids, dtype=np.int64),
-        obs=np.frombuffer(bytearray().join(obs), dtype=np.float32).reshape(n, OBS_DIM),
-        actions=np.frombuffer(bytearray().join(actions), dtype=np.float32).reshape(n, ACT_DIM),
+        obs=packed[:, :OBS_DIM].copy(),
+        actions=packed[:, OBS_DIM : OBS_DIM + ACT_DIM].copy(),
         rewards=np.array(rewards, dtype=np.float32),
-        next_obs=np.frombuffer(bytearray().join(next_obs), dtype=np.float32).reshape(n, OBS_DIM),
-        terminated=np.array(terminated, dtype=np.bool_),
-        truncated=np.array(truncated, dtype=np.bool_),
+        next_obs=packed[:, OBS_DIM + ACT_DIM :].copy(),
+        terminated=(flag_arr & 1).astype(np.bool_),
+        truncated=(flag_arr & 2).astype(np.bool_),
         source=source,
         is_demo=np.isin(source, DEMO_SOURCES),
     )
