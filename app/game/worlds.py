@@ -4,6 +4,21 @@ A world file gives the static obstacles and walls, the bounds, the regions where
 goals are drawn, how far from any obstacle each must be, and how far apart they must lie.
 Adding a world means adding a file to ``app/game/worlds/``. This module must not import
 pybullet: the storage layer imports it to check world names.
+
+File format (metres, radians; every field is checked and an error names the bad one)::
+
+    name                 non-empty string
+    description          optional string
+    bounds               {"x": [lo, hi], "y": [lo, hi]}: the drawable area; regions lie inside
+    obstacles            [{"shape": "box", "size": [lx, ly, lz], "position": [x, y(, z)],
+                           "yaw": r} | {"shape": "cylinder", "radius", "height", "position"}
+                          | {"shape": "sphere", "radius", "position"}]; z defaults to resting
+                          on the ground; all static (mass 0)
+    walls                [{"size": [lx, ly, lz], "position": [x, y(, z)], "yaw": r}]: boxes
+    start                {"regions": [{"x": [lo, hi], "y": [lo, hi]}, ...],
+                          "yaw": [lo, hi] (default [-pi, pi]), "clearance": m}
+    goal                 {"regions": [...], "clearance": m}: goals keep this far from solids
+    start_goal_distance  [min, max] straight-line distance between start and goal
 """
 
 from __future__ import annotations
