@@ -20,7 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sqlalchemy import Connection, Engine, create_engine, event, text
-from sqlalchemy.engine import make_url
+from sqlalchemy.engine import URL, make_url
+
+from app.storage.records import PoolError
 
 
 @dataclass(frozen=True)
@@ -49,16 +51,23 @@ def make_engine(url: str, config: EngineConfig | None = None) -> Engine:
     config = config or EngineConfig()
     parsed = make_url(url)
     if parsed.get_backend_name() == "sqlite":
-        return _sqlite_engine(url, parsed.database, config)
+        if parsed.database in (None, "", ":memory:") or "mode=memory" in str(parsed):
+            raise PoolError(
+                f"in-memory SQLite ({url!r}) is not supported: every connection would see its "
+                "own empty database; use a file, e.g. sqlite:///data/navcoach.db"
+            )
+        return _sqlite_engine(parsed, config)
     kwargs = {}
     if parsed.get_backend_name() == "postgresql":
+        if parsed.drivername == "postgresql":  # no driver named: use the installed psycopg 3
+            parsed = parsed.set(drivername="postgresql+psycopg")
         kwargs = {"pool_size": config.pg_pool_size, "max_overflow": config.pg_max_overflow}
-    return create_engine(url, pool_pre_ping=True, pool_timeout=config.pool_timeout_s, **kwargs)
+    return create_engine(parsed, pool_pre_ping=True, pool_timeout=config.pool_timeout_s, **kwargs)
 
 
-def _sqlite_engine(url: str, database: str | None, config: EngineConfig) -> Engine:
-    if database and database != ":memory:" and not database.startswith("file:"):
-        Path(database).expanduser().parent.mkdir(parents=True, exist_ok=True)
+def _sqlite_engine(url: URL, config: EngineConfig) -> Engine:
+    if not url.database.startswith("file:"):
+        Path(url.database).expanduser().parent.mkdir(parents=True, exist_ok=True)
     engine = create_engine(
         url,
         connect_args={"check_same_thread": False, "timeout": config.sqlite_busy_timeout_ms / 1000},

@@ -191,8 +191,8 @@ def test_abort_open_episodes_keeps_their_steps_and_closes_only_open_ones(pool):
     open_one, ended = start(pool), start(pool)
     pool.append_steps(open_one, **make_steps(3))
     pool.end_episode(ended, "timeout")
-    assert pool.abort_open_episodes(idle_for_s=3600) == 0
-    assert pool.abort_open_episodes() == 1
+    assert pool.abort_open_episodes(idle_for_s=3600) == 0  # a live game elsewhere: kept
+    assert pool.abort_open_episodes(idle_for_s=0) == 1
     assert pool.abort_open_episodes() == 0
     episodes = {e["id"]: e for e in pool.recent_episodes()}
     assert episodes[open_one]["outcome"] == "aborted" and episodes[open_one]["steps"] == 3
@@ -231,3 +231,15 @@ def test_runs_heartbeats_metrics_and_checkpoints(pool):
     other = pool.create_run("corridor", "ddpg", {})
     assert [r["id"] for r in pool.list_runs()] == [other, run]
     assert pool.ping()
+
+
+def test_urls_that_cannot_work_are_refused_and_bare_postgresql_uses_psycopg():
+    from app.storage.engine import make_engine
+
+    with pytest.raises(ValueError, match="in-memory SQLite"):
+        make_engine("sqlite://")
+    with pytest.raises(ValueError, match="in-memory SQLite"):
+        make_engine("sqlite:///:memory:")
+    engine = make_engine("postgresql://nobody@127.0.0.1:1/none")
+    assert engine.dialect.driver == "psycopg"
+    engine.dispose()
