@@ -327,9 +327,11 @@ class Pool:
         *,
         sources: Iterable[str] | None = None,
         world: str | None = None,
+        run_id: int | None = None,
         chunk_size: int | None = None,
     ) -> Iterator[TransitionBatch]:
-        """Every transition with id above ``after_id``, in id order, in chunks of arrays.
+        """Every transition with id above ``after_id``, in id order, in chunks of arrays;
+        optionally only those of some sources, of one world, or of one training run's episodes.
 
         The learner keeps ``batch.ids[-1]`` as its watermark and calls again later for what
         arrived since. Each chunk is one query, so memory stays bounded by ``chunk_size``.
@@ -356,6 +358,8 @@ class Pool:
             chosen.append(EPISODES.c.source.in_(wanted))
         if world is not None:
             chosen.append(EPISODES.c.world == self._world(world))
+        if run_id is not None:
+            chosen.append(EPISODES.c.run_id == validation.integer("run_id", run_id, minimum=1))
         if chosen:
             query = query.where(TRANSITIONS.c.episode_id.in_(select(EPISODES.c.id).where(*chosen)))
         query = query.order_by(TRANSITIONS.c.id).limit(chunk_size)
@@ -394,6 +398,11 @@ class Pool:
             for source, value in conn.execute(query):
                 counts[source] = int(value or 0)
         return counts
+
+    def get_episode(self, episode_id: int) -> dict | None:
+        """One episode's record (as in ``recent_episodes``), or None when unknown."""
+        found = self._episodes(EPISODES.c.id == episode_id, 1)
+        return found[0] if found else None
 
     def recent_episodes(self, limit: int = 20) -> list[dict]:
         limit = validation.integer("limit", limit, minimum=1)
@@ -759,9 +768,11 @@ def _decode(rows: list[tuple], sources: tuple[np.ndarray, np.ndarray]) -> Transi
     packed = np.frombuffer(b"".join(blobs), dtype=np.float32).reshape(n, 2 * OBS_DIM + ACT_DIM)
     flag_arr = np.array(flags, dtype=np.int8)
     episode_ids, episode_sources = sources
-    source = episode_sources[np.searchsorted(episode_ids, np.array(episodes, dtype=np.int64))]
+    episode_arr = np.array(episodes, dtype=np.int64)
+    source = episode_sources[np.searchsorted(episode_ids, episode_arr)]
     return TransitionBatch(
         ids=np.array(ids, dtype=np.int64),
+        episode_ids=episode_arr,
         obs=packed[:, :OBS_DIM].copy(),
         actions=packed[:, OBS_DIM : OBS_DIM + ACT_DIM].copy(),
         rewards=np.array(rewards, dtype=np.float32),

@@ -45,6 +45,7 @@ class TransitionBatch:
     """A chunk of the pool in id order, as arrays ready for a replay buffer."""
 
     ids: np.ndarray  # int64[N]
+    episode_ids: np.ndarray  # int64[N]
     obs: np.ndarray  # float32[N, OBS_DIM]
     actions: np.ndarray  # float32[N, ACT_DIM]
     rewards: np.ndarray  # float32[N]

@@ -50,6 +50,8 @@ def test_tailing_by_watermark_in_chunks_and_by_source(pool):
     assert len(only_agent) == 6 and not only_agent.is_demo.any()
     (in_corridor,) = list(pool.read_transitions(world="corridor"))
     np.testing.assert_array_equal(in_corridor.ids, only_agent.ids)
+    assert set(in_corridor.episode_ids.tolist()) == {agent}
+    assert list(pool.read_transitions(run_id=1)) == []
     assert list(pool.read_transitions(pool.max_transition_id())) == []
     assert pool.counts_by_source() == {"human": 0, "scripted": 10, "agent": 6, "eval": 0}
     assert pool.counts_by_source("corridor")["agent"] == 6
@@ -228,6 +230,13 @@ def test_runs_heartbeats_metrics_and_checkpoints(pool):
     latest = pool.latest_checkpoint("cluttered")
     assert latest["id"] == newest and latest["world"] == "cluttered"
     assert pool.latest_checkpoint("corridor") is None
+    episode = start(pool, "agent", run_id=run)
+    pool.append_steps(episode, **make_steps(3))
+    start_other = start(pool, "agent")
+    pool.append_steps(start_other, **make_steps(2))
+    (mine,) = list(pool.read_transitions(run_id=run))
+    assert len(mine) == 3 and set(mine.episode_ids.tolist()) == {episode}
+    assert pool.get_episode(episode)["run_id"] == run and pool.get_episode(999) is None
     other = pool.create_run("corridor", "ddpg", {})
     assert [r["id"] for r in pool.list_runs()] == [other, run]
     assert pool.ping()
