@@ -1,8 +1,10 @@
 """The pybullet side of the world: one DIRECT client per simulator, stepped only on demand.
 
-Physics never runs between control steps, and every reset rebuilds the world from scratch
-(``resetSimulation``), so no solver cache survives from one episode to the next: a seed and
-a sequence of actions give the same trajectory bit for bit.
+Physics never runs between control steps. The world is built once per simulator and saved
+in memory (``saveState``); every episode restores that snapshot, contact caches included,
+before the robot is placed, so nothing survives from one episode to the next: a seed and a
+sequence of actions give the same trajectory bit for bit, whatever ran before. Restoring
+costs microseconds where rebuilding the world costs about ten milliseconds.
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ class Simulator:
         self.client = BulletClient(connection_mode=pybullet.DIRECT)
         self.times = StepTimes()
         self.robot = -1
+        self._snapshot: int | None = None
+        self._com_offset = (0.0, 0.0, 0.0)
         self.start = (0.0, 0.0, 0.0)
         """The exact pose the robot was built at (a replay needs it bit for bit)."""
         self.solid_ids: frozenset[int] = frozenset()
@@ -55,7 +59,26 @@ class Simulator:
         self._torques = [config.robot.wheel_max_torque] * len(WHEEL_JOINTS)
 
     def build(self, start: tuple[float, float, float]) -> None:
-        """Rebuild the whole world with the robot resting at ``start`` (x, y, yaw)."""
+        """Restore the pristine world and place the robot at rest at ``start`` (x, y, yaw)."""
+        c = self.client
+        if self._snapshot is None:
+            self._construct()
+        c.restoreState(stateId=self._snapshot)
+        self.start = start
+        x, y, yaw = start
+        ox, oy, oz = self._com_offset
+        cos, sin = math.cos(yaw), math.sin(yaw)
+        c.resetBasePositionAndOrientation(
+            self.robot,
+            [x + cos * ox - sin * oy, y + sin * ox + cos * oy, oz],
+            c.getQuaternionFromEuler([0, 0, yaw]),
+        )
+        # Velocity motors are on by default in pybullet; zero them so the robot starts still.
+        self.drive(0.0, 0.0)
+        self.times.clear()
+
+    def _construct(self) -> None:
+        """Create the ground, the solids and the robot once, and save that snapshot."""
         c = self.client
         c.resetSimulation()
         c.setGravity(0, 0, GRAVITY)
@@ -68,17 +91,14 @@ class Simulator:
         plane = c.createCollisionShape(pybullet.GEOM_PLANE)
         c.createMultiBody(baseMass=0, baseCollisionShapeIndex=plane)
         self.solid_ids = frozenset(self._add_solid(s) for s in self.world.solids)
-        self.start = start
-        x, y, yaw = start
+        # loadURDF places the base link frame; the base pose pybullet reports and resets is
+        # that of the centre of mass, so remember the offset between the two.
         self.robot = c.loadURDF(
-            str(ROBOT_URDF),
-            basePosition=[x, y, self.config.robot.wheel_radius],
-            baseOrientation=c.getQuaternionFromEuler([0, 0, yaw]),
+            str(ROBOT_URDF), basePosition=[0, 0, self.config.robot.wheel_radius]
         )
+        self._com_offset = c.getBasePositionAndOrientation(self.robot)[0]
         self.wheels = self._wheel_indices()
-        # Velocity motors are on by default in pybullet; zero them so the robot starts still.
-        self.drive(0.0, 0.0)
-        self.times.clear()
+        self._snapshot = c.saveState()
 
     def _add_solid(self, solid: Obstacle) -> int:
         c = self.client

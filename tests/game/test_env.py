@@ -143,6 +143,19 @@ def test_same_seed_and_actions_replay_bit_for_bit(make_env):
         assert a[2].tobytes() == other[2].tobytes()
 
 
+def test_replay_is_unaffected_by_an_earlier_crash(make_env):
+    """A previous episode that ended in body contact leaves no trace (restored snapshot)."""
+    kerb = {"shape": "box", "size": [0.2, 4.0, 0.1], "position": [0.6, 0.0]}
+    world = parse_world(world_data(obstacles=[kerb]))
+    actions = [[0.3, -0.6]] * 30 + [[1.0, 0.2]] * 30
+    fresh = _replay(make_env(world), 9, actions)
+    env = make_env(world)
+    env.reset(seed=1)
+    assert run(env, FORWARD)[4]["outcome"] == "collided"
+    again = _replay(env, 9, actions)
+    assert fresh[1].tobytes() == again[1].tobytes()
+
+
 def test_unseeded_reset_reports_a_seed_that_replays(make_env):
     env = make_env("corridor")
     obs, info = env.reset()
