@@ -1,0 +1,246 @@
+"""``navcoach bench learner``: gradient updates/s and prioritized-replay throughput.
+
+Each figure is measured beside its baseline in the same run, on the same data:
+- updates/s of :meth:`DDPGAgent.update` (which also computes the new priorities) against a
+  straightforward PyTorch DDPG update of the same networks (CleanRL style: plain Adam, a
+  Python loop for the soft update, actor loss backpropagated through the unfrozen critic),
+  and against that same baseline extended with the DDPGfD priority by ``autograd.grad``;
+- PER sample + priority update at capacity 1,000,000 in transitions/s, against the released
+  code's approach (``np.random.choice`` over the renormalised ``p^alpha`` array).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from app.game.layout import ACT_DIM, OBS_DIM
+from app.learner.config import LearnerConfig
+from app.learner.ddpg import DDPGAgent, td_target
+from app.learner.replay import Batch, ReplayBuffer
+
+UPDATE_TARGET = 1.3
+PER_TARGET = 1_000_000.0
+PER_CAPACITY = 1_000_000
+QUICK_CAPACITY = 100_000
+WARMUP_CALLS = 3
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--learner-batches",
+        type=int,
+        nargs="+",
+        default=[256, 512],
+        help="batch sizes for the update benchmark (learner)",
+    )
+    parser.add_argument(
+        "--learner-seconds", type=float, default=8.0, help="seconds per measured variant (learner)"
+    )
+    parser.add_argument(
+        "--learner-rounds",
+        type=int,
+        default=3,
+        help="alternating rounds per variant; the best round counts (learner)",
+    )
+
+
+class BaselineDDPG:
+    """The update as most tutorials write it, on the same networks and optimiser settings."""
+
+    def __init__(self, agent: DDPGAgent, with_priorities: bool):
+        self.cfg = agent.config
+        self.actor = copy.deepcopy(agent.actor)
+        self.critic = copy.deepcopy(agent.critic)
+        self.actor_target = copy.deepcopy(agent.actor_target)
+        self.critic_target = copy.deepcopy(agent.critic_target)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=self.cfg.critic_lr)
+        self.with_priorities = with_priorities
+
+    def update(self, batch: Batch) -> np.ndarray | None:
+        cfg = self.cfg
+        with torch.no_grad():
+            next_q = self.critic_target(batch.next_obs, self.actor_target(batch.next_obs))
+            target = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
+        actions = batch.actions.clone().requires_grad_(self.with_priorities)
+        q = self.critic(batch.obs, actions)
+        critic_loss = (batch.weights * (target - q).square()).mean()
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
+        prio = None
+        if self.with_priorities:
+            q2 = self.critic(batch.obs, actions)
+            (grad_a,) = torch.autograd.grad(q2.sum(), actions)
+            td = (target - q).detach()
+            prio = (
+                (
+                    td.square()
+                    + cfg.per_lambda * grad_a.square().sum(-1)
+                    + cfg.per_eps
+                    + cfg.per_eps_demo * batch.is_demo.float()
+                )
+                .double()
+                .numpy()
+            )
+        actor_loss = -self.critic(batch.obs, self.actor(batch.obs)).mean()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()
+        self.actor_opt.step()
+        with torch.no_grad():
+            for net, tgt in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
+                for p, tp in zip(net.parameters(), tgt.parameters(), strict=True):
+                    tp.data.copy_(cfg.tau * p.data + (1 - cfg.tau) * tp.data)
+        return prio
+
+
+def _random_batch(batch_size: int, rng: np.random.Generator) -> Batch:
+    return Batch(
+        obs=torch.from_numpy(rng.random((batch_size, OBS_DIM), dtype=np.float32)),
+        actions=torch.from_numpy(rng.uniform(-1, 1, (batch_size, ACT_DIM)).astype(np.float32)),
+        rewards=torch.from_numpy(rng.normal(size=batch_size).astype(np.float32)),
+        next_obs=torch.from_numpy(rng.random((batch_size, OBS_DIM), dtype=np.float32)),
+        terminated=torch.from_numpy((rng.random(batch_size) < 0.05).astype(np.float32)),
+        weights=torch.from_numpy(rng.uniform(0.5, 1, batch_size).astype(np.float32)),
+        is_demo=torch.from_numpy(rng.random(batch_size) < 0.2),
+        indices=np.arange(batch_size),
+    )
+
+
+def _rate(fn: Callable[[], object], seconds: float) -> float:
+    """Calls per second of ``fn`` over about ``seconds`` (after a short warm-up)."""
+    for _ in range(WARMUP_CALLS):
+        fn()
+    calls, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        fn()
+        calls += 1
+    return calls / elapsed
+
+
+def _best_rates(
+    variants: dict[str, Callable[[], object]], seconds: float, rounds: int
+) -> dict[str, float]:
+    """Alternate the variants round by round so that load from other users hits all alike."""
+    best = dict.fromkeys(variants, 0.0)
+    for _ in range(rounds):
+        for name, fn in variants.items():
+            best[name] = max(best[name], _rate(fn, seconds / rounds))
+    return best
+
+
+def bench_updates(
+    batch_size: int, seconds: float, rounds: int, hidden: int = 500
+) -> dict[str, float]:
+    config = LearnerConfig(hidden=hidden, batch_size=batch_size)
+    agent = DDPGAgent(config, seed=0)
+    batch = _random_batch(batch_size, np.random.default_rng(0))
+    plain = BaselineDDPG(agent, with_priorities=False)
+    with_prio = BaselineDDPG(agent, with_priorities=True)
+    return _best_rates(
+        {
+            "navcoach": lambda: agent.update(batch),
+            "plain": lambda: plain.update(batch),
+            "plain_prio": lambda: with_prio.update(batch),
+        },
+        seconds,
+        rounds,
+    )
+
+
+def _filled_buffer(capacity: int, seed: int = 0) -> ReplayBuffer:
+    rng = np.random.default_rng(seed)
+    buf = ReplayBuffer(capacity, alpha=0.3, eps_demo=0.4, seed=seed)
+    chunk = 100_000
+    for start in range(0, capacity, chunk):
+        n = min(chunk, capacity - start)
+        obs = rng.random((n, OBS_DIM), dtype=np.float32)
+        buf.add(
+            obs,
+            rng.random((n, ACT_DIM), dtype=np.float32),
+            rng.random(n, dtype=np.float32),
+            obs,
+            np.zeros(n, bool),
+            rng.random(n) < 0.01,
+        )
+    buf.update_priorities(np.arange(capacity), rng.uniform(0.2, 5.0, capacity))
+    return buf
+
+
+def bench_per(
+    capacity: int, batch_size: int, seconds: float, rounds: int, buf: ReplayBuffer
+) -> dict[str, float]:
+    rng = np.random.default_rng(1)
+    new_p = rng.uniform(0.2, 5.0, batch_size)
+    flat = rng.uniform(0.2, 5.0, capacity)
+
+    def navcoach() -> None:
+        batch = buf.sample(batch_size, beta=0.6)
+        buf.update_priorities(batch.indices, new_p)
+
+    def released() -> None:  # O(N) per sample, as in the released code
+        probs = flat**0.3
+        probs /= probs.sum()
+        idx = rng.choice(capacity, batch_size, p=probs)
+        weights = (capacity * probs[idx]) ** -0.6
+        weights /= weights.max()
+        _ = buf.data.take(idx, axis=0)  # the same gather navcoach's sample does
+        flat[idx] = new_p
+
+    rates = _best_rates({"navcoach": navcoach, "released": released}, seconds, rounds)
+    return {k: v * batch_size for k, v in rates.items()}
+
+
+def run_bench(args: argparse.Namespace) -> str:
+    seconds = args.learner_seconds / (4 if args.quick else 1)
+    rounds = args.learner_rounds
+    lines = [
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads; networks 3 x 500 "
+        f"(actor and critic), Adam; each variant timed in {rounds} alternating rounds, "
+        f"best round reported.",
+        "",
+        "Gradient updates per second (same networks, same batch, same run):",
+        "",
+        "| batch | navcoach update (incl. priorities) | plain DDPG update | speed-up "
+        "| plain + priorities via autograd.grad | speed-up | target |",
+        "|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for bs in args.learner_batches:
+        r = bench_updates(bs, seconds, rounds)
+        s1, s2 = r["navcoach"] / r["plain"], r["navcoach"] / r["plain_prio"]
+        met = "met" if s1 >= UPDATE_TARGET else "NOT met"
+        lines.append(
+            f"| {bs} | {r['navcoach']:.1f} | {r['plain']:.1f} | {s1:.2f}x "
+            f"| {r['plain_prio']:.1f} | {s2:.2f}x | >= {UPDATE_TARGET}x vs plain: "
+            f"{met} |"
+        )
+    capacity = QUICK_CAPACITY if args.quick else PER_CAPACITY
+    buf = _filled_buffer(capacity)
+    lines += [
+        "",
+        f"Prioritized replay at capacity {capacity:,}: sample (indices, weights, gathered "
+        f"transitions as tensors) + priority update, transitions per second:",
+        "",
+        "| batch | navcoach sum tree | released code (np.random.choice, O(N)) | speed-up "
+        "| target |",
+        "|---:|---:|---:|---:|---|",
+    ]
+    for bs in args.learner_batches:
+        r = bench_per(capacity, bs, seconds, rounds, buf)
+        met = "met" if r["navcoach"] >= PER_TARGET else "NOT met"
+        lines.append(
+            f"| {bs} | {r['navcoach']:,.0f} | {r['released']:,.0f} "
+            f"| {r['navcoach'] / r['released']:.0f}x | >= {PER_TARGET:,.0f}/s: {met} |"
+        )
+    lines += [
+        "",
+        "Reference (REFERENCE.md section 3): cpprb sample + update_priorities "
+        "about 820,000/s on this kind of machine.",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,227 @@
+"""Every number the learner uses, in one dataclass, and the two presets of the paper.
+
+Defaults are the released code's (REFERENCE.md section 2) where it had one: gamma 0.90,
+tau 0.01, batch 512, buffer 1e6, one gradient step every 5 environment steps, PER alpha 0.3,
+lambda 0.2, eps 0.2, eps_D 0.4. A preset is a named set of overrides and nothing else, so
+``ddpg`` and ``ddpgfd`` run exactly the same code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+
+class LearnerConfigError(ValueError):
+    """A configuration value is out of range, of the wrong type, or unknown."""
+
+
+NOISE_KINDS = ("gaussian", "ou")
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    # networks and optimisation
+    hidden: int = 500
+    """Width of each of the three dense layers in actor and critic (paper: 500)."""
+    actor_lr: float = 1e-4
+    """Adam learning rate of the actor (paper: 1e-4)."""
+    critic_lr: float = 1e-4
+    """Adam learning rate of the critic (paper: 1e-4)."""
+    gamma: float = 0.90
+    """Discount factor (released code: 0.90)."""
+    tau: float = 0.01
+    """Soft target update rate (released code: 0.01)."""
+    batch_size: int = 512
+    """Transitions per gradient step (released code: 512)."""
+    updates_per_step: float = 0.2
+    """Gradient steps per environment step (released code: one every 5 steps)."""
+    learning_starts: int = 1000
+    """Transitions the buffer must hold before the first gradient step."""
+    torch_threads: int = 0
+    """Intra-op threads for torch; 0 leaves torch's default."""
+
+    # replay
+    buffer_size: int = 1_000_000
+    """Slots in the replay buffer, demonstrations included (released code: 1e6)."""
+    per_alpha: float = 0.3
+    """Priority exponent; 0 makes sampling uniform (the ddpg baseline)."""
+    per_beta0: float = 0.4
+    """Importance-weight exponent at the start, annealed linearly to 1."""
+    per_beta_steps: int = 100_000
+    """Environment steps over which beta reaches 1."""
+    per_lambda: float = 0.2
+    """Weight of |grad_a Q|^2 in the priority (released code: 0.2)."""
+    per_eps: float = 0.2
+    """Constant added to every priority (released code: 0.2)."""
+    per_eps_demo: float = 0.4
+    """Added to the priority of demonstration transitions only (released code: 0.4)."""
+    use_demos: bool = True
+    """Load human and scripted transitions from the pool as permanent demonstrations."""
+
+    # exploration
+    noise: str = "gaussian"
+    """Exploration noise: 'gaussian' or 'ou' (Ornstein-Uhlenbeck)."""
+    noise_sigma: float = 0.3
+    """Noise scale at the start, in action units (fractions of v_max and w_max)."""
+    noise_sigma_final: float = 0.05
+    """Noise scale after the decay."""
+    noise_decay_steps: int = 50_000
+    """Environment steps over which sigma decays linearly to its final value."""
+    ou_theta: float = 0.15
+    """Mean-reversion rate of the OU process, per control step."""
+
+    # process
+    pool_poll_s: float = 2.0
+    """Seconds between reads of new transitions from the pool."""
+    flush_steps: int = 100
+    """Self-play steps buffered before they are written to the pool (and episode ends)."""
+    heartbeat_s: float = 3.0
+    """Seconds between heartbeats and metric rows in the pool."""
+    reward_window: int = 4000
+    """Steps in the moving mean of the step reward (paper: 4000)."""
+    checkpoint_every: int = 5000
+    """Environment steps between checkpoints."""
+    eval_every: int = 5000
+    """Environment steps between evaluations (run at the next checkpoint); 0 disables."""
+    eval_missions: int = 20
+    """Seeded random missions per evaluation (paper: 20)."""
+
+    def __post_init__(self) -> None:
+        for name, typ in _field_types().items():
+            value = getattr(self, name)
+            ok = (
+                isinstance(value, bool)
+                if typ is bool
+                else (isinstance(value, typ) and not isinstance(value, bool))
+            )
+            if typ is float and isinstance(value, int) and not isinstance(value, bool):
+                object.__setattr__(self, name, float(value))
+                ok = True
+            if not ok:
+                raise LearnerConfigError(
+                    f"learner config field {name!r} must be {typ.__name__}, got {value!r}"
+                )
+        positive = (
+            "hidden",
+            "actor_lr",
+            "critic_lr",
+            "batch_size",
+            "buffer_size",
+            "per_beta_steps",
+            "pool_poll_s",
+            "flush_steps",
+            "heartbeat_s",
+            "reward_window",
+            "checkpoint_every",
+            "noise_decay_steps",
+        )
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise LearnerConfigError(
+                    f"learner config field {name!r} must be > 0, got {getattr(self, name)!r}"
+                )
+        non_negative = (
+            "updates_per_step",
+            "learning_starts",
+            "torch_threads",
+            "per_alpha",
+            "per_lambda",
+            "per_eps_demo",
+            "noise_sigma",
+            "noise_sigma_final",
+            "eval_every",
+            "eval_missions",
+            "ou_theta",
+        )
+        for name in non_negative:
+            if getattr(self, name) < 0:
+                raise LearnerConfigError(
+                    f"learner config field {name!r} must be >= 0, got {getattr(self, name)!r}"
+                )
+        for name in ("gamma", "tau", "per_beta0"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise LearnerConfigError(
+                    f"learner config field {name!r} must be in [0, 1], got {getattr(self, name)!r}"
+                )
+        if self.per_eps <= 0:
+            raise LearnerConfigError(
+                f"learner config field 'per_eps' must be > 0 so every transition can be "
+                f"sampled, got {self.per_eps!r}"
+            )
+        if self.noise not in NOISE_KINDS:
+            raise LearnerConfigError(
+                f"learner config field 'noise' must be one of {NOISE_KINDS}, got {self.noise!r}"
+            )
+        if self.batch_size > self.buffer_size:
+            raise LearnerConfigError(
+                f"learner config field 'batch_size' ({self.batch_size}) exceeds "
+                f"'buffer_size' ({self.buffer_size})"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> LearnerConfig:
+        unknown = sorted(set(values) - set(_field_types()))
+        if unknown:
+            raise LearnerConfigError(f"unknown learner config field(s): {', '.join(unknown)}")
+        return cls(**values)
+
+    def replace(self, **changes: Any) -> LearnerConfig:
+        return self.from_dict({**self.to_dict(), **changes})
+
+
+def _field_types() -> dict[str, type]:
+    types = {"int": int, "float": float, "bool": bool, "str": str}
+    return {f.name: types[f.type] for f in dataclasses.fields(LearnerConfig)}
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    description: str
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+
+PRESETS: dict[str, Preset] = {
+    "ddpg": Preset(
+        "ddpg",
+        "the paper's baseline: uniform replay (alpha 0), self-play only, no demonstrations",
+        {"per_alpha": 0.0, "use_demos": False},
+    ),
+    "ddpgfd": Preset(
+        "ddpgfd",
+        "the paper's method: prioritized replay plus permanent human/scripted demonstrations",
+        {},
+    ),
+}
+
+
+def preset_config(name: str, **overrides: Any) -> LearnerConfig:
+    """The preset's configuration with ``overrides`` on top (e.g. tiny networks in tests)."""
+    if name not in PRESETS:
+        raise LearnerConfigError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    return LearnerConfig.from_dict({**PRESETS[name].overrides, **overrides})
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` from the command line, the value typed by the config field."""
+    key, sep, raw = text.partition("=")
+    key = key.strip().replace("-", "_")
+    types = _field_types()
+    if not sep or key not in types:
+        raise LearnerConfigError(
+            f"--set expects KEY=VALUE with KEY a learner config field, got {text!r}"
+        )
+    typ = types[key]
+    try:
+        if typ is bool:
+            if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise ValueError(raw)
+            return key, raw.lower() in ("true", "1", "yes")
+        return key, typ(raw)
+    except ValueError:
+        raise LearnerConfigError(f"--set {key}: {raw!r} is not a valid {typ.__name__}") from None

@@ -1,0 +1,155 @@
+"""DDPG / DDPGfD: one gradient step on a sampled batch, and the new priorities it implies.
+
+Priority (REFERENCE.md section 1): ``p_i = delta_i^2 + lambda |grad_a Q(s_i, a_i)|^2 + eps``
+plus ``eps_D`` for demonstrations only. Bootstrapping stops at ``terminated`` and goes on
+through ``truncated`` (a time limit is not a terminal state).
+
+Where the time goes and what is saved (see ``navcoach bench learner``):
+- ``grad_a Q`` comes out of the critic's own backward pass: the critic loss gradient with
+  respect to Q_i is a per-sample scalar ``g_i``, so backpropagating ``g`` with the batch actions
+  as leaves gives ``g_i * grad_a Q_i`` for free, and dividing by ``g_i`` recovers the
+  gradient (``g_i`` is kept away from zero by a factor far below float precision).
+- The actor step backpropagates through a frozen critic, so no critic weight gradients are
+  computed for it.
+- Fused Adam, gradients set to None, and one ``_foreach_lerp_`` per network for the soft update.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from app.learner.config import LearnerConfig
+from app.learner.networks import Actor, Critic
+from app.learner.replay import Batch
+
+G_FLOOR = 1e-20
+"""Smallest |dL/dQ_i| used in the backward pass; its weight-gradient leak is ~1e-20 relative."""
+
+
+class UpdateStats(NamedTuple):
+    """Tensors, not floats: reading them costs nothing until metrics are written."""
+
+    critic_loss: torch.Tensor
+    actor_loss: torch.Tensor
+    q_mean: torch.Tensor
+    demo_fraction: torch.Tensor
+    priorities: np.ndarray
+
+
+def td_target(
+    rewards: torch.Tensor, next_q: torch.Tensor, terminated: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """``r + gamma * (1 - terminated) * Q'(s', pi'(s'))``; truncation still bootstraps."""
+    return rewards + gamma * (1.0 - terminated) * next_q
+
+
+def soft_update(target: list[torch.Tensor], source: list[torch.Tensor], tau: float) -> None:
+    """``target <- (1 - tau) * target + tau * source``, one fused call per network."""
+    with torch.no_grad():
+        torch._foreach_lerp_(target, source, tau)
+
+
+def priorities(
+    td_error: torch.Tensor, grad_a: torch.Tensor, is_demo: torch.Tensor, config: LearnerConfig
+) -> np.ndarray:
+    """``delta^2 + lambda |grad_a Q|^2 + eps (+ eps_D for demonstrations)``."""
+    p = (
+        td_error.square()
+        + config.per_lambda * grad_a.square().sum(dim=-1)
+        + config.per_eps
+        + config.per_eps_demo * is_demo.to(td_error.dtype)
+    )
+    return p.detach().double().numpy()
+
+
+def _adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError):  # a build without the fused CPU kernel
+        return torch.optim.Adam(params, lr=lr, foreach=True)
+
+
+class DDPGAgent:
+    """Actor, critic, their targets and optimisers; :meth:`update` is one gradient step."""
+
+    def __init__(self, config: LearnerConfig, seed: int = 0):
+        self.config = config
+        torch.manual_seed(seed)
+        self.actor = Actor(config.hidden)
+        self.critic = Critic(config.hidden)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = _adam(list(self.actor.parameters()), config.actor_lr)
+        self.critic_opt = _adam(list(self.critic.parameters()), config.critic_lr)
+        self._pairs = [
+            (list(self.actor_target.parameters()), list(self.actor.parameters())),
+            (list(self.critic_target.parameters()), list(self.critic.parameters())),
+        ]
+        self.updates = 0
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The deterministic action for one observation."""
+        x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
+        return self.actor(x)[0].numpy()
+
+    def update(self, batch: Batch) -> UpdateStats:
+        cfg = self.config
+        with torch.no_grad():
+            next_q = self.critic_target(batch.next_obs, self.actor_target(batch.next_obs))
+            target = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
+
+        # critic: weighted squared TD error, with grad_a Q recovered from the same backward
+        actions = batch.actions.detach().clone().requires_grad_(True)
+        q = self.critic(batch.obs, actions)
+        td_error = (target - q).detach()
+        n = q.shape[0]
+        g = (-2.0 / n) * batch.weights * td_error  # dL/dQ_i of mean(w * (y - Q)^2)
+        g_safe = torch.where(g >= 0, g.clamp(min=G_FLOOR), g.clamp(max=-G_FLOOR))
+        self.critic_opt.zero_grad(set_to_none=True)
+        q.backward(g_safe)
+        grad_a = actions.grad / g_safe.unsqueeze(-1)
+        self.critic_opt.step()
+
+        # actor: maximise Q(s, pi(s)) through the frozen, freshly updated critic
+        self.critic.requires_grad_(False)
+        actor_loss = -self.critic(batch.obs, self.actor(batch.obs)).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_opt.step()
+        self.critic.requires_grad_(True)
+
+        for target_params, params in self._pairs:
+            soft_update(target_params, params, cfg.tau)
+        self.updates += 1
+        return UpdateStats(
+            critic_loss=(batch.weights * td_error.square()).mean(),
+            actor_loss=actor_loss.detach(),
+            q_mean=q.detach().mean(),
+            demo_fraction=batch.is_demo.float().mean(),
+            priorities=priorities(td_error, grad_a, batch.is_demo, cfg),
+        )
+
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "updates": self.updates,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.actor_target.load_state_dict(state["actor_target"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.updates = int(state["updates"])

@@ -1,0 +1,175 @@
+"""``navcoach eval``: seeded random missions with the deterministic actor, laser noise off.
+
+The paper's "20 random missions" had no code (REFERENCE.md section 2); here mission ``i`` is
+the world's mission for seed ``seed + i``, so two actors evaluated with the same seed face the
+same missions. The learner calls :func:`evaluate` every ``eval_every`` steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from app.game import SIM_VERSION
+from app.game.config import EnvConfig
+from app.game.env import NavEnv
+from app.game.layout import LAYOUT_VERSION
+
+DEFAULT_EVAL_SEED = 1_000_000
+"""Evaluation seeds start here, far from the training run's episode seeds."""
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    missions: int
+    arrivals: int
+    collisions: int
+    timeouts: int
+    mean_time_to_goal_s: float | None
+    """Mean simulated seconds of the arrived missions (None when none arrived)."""
+    smoothness: float
+    """Mean |w_t - w_(t-1)| of the executed angular velocity, rad/s per step."""
+    mean_return: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def metrics(self) -> dict[str, float]:
+        """The figures the dashboard plots, under their metric names."""
+        return {
+            "eval_arrivals": float(self.arrivals),
+            "eval_collisions": float(self.collisions),
+            "eval_timeouts": float(self.timeouts),
+        }
+
+
+def evaluate(
+    act: Callable[[np.ndarray], np.ndarray],
+    world: str,
+    missions: int,
+    seed: int = DEFAULT_EVAL_SEED,
+    env_config: EnvConfig | None = None,
+    record: Callable[[int, list, str], None] | None = None,
+    progress: bool = False,
+) -> EvalResult:
+    """Run ``missions`` episodes; ``record(seed, steps, outcome)`` may store each one."""
+    if missions < 1:
+        raise ValueError(f"missions must be >= 1, got {missions}")
+    config = (env_config or EnvConfig()).with_noise(False)
+    env = NavEnv(world, config)
+    outcomes = {"arrived": 0, "collided": 0, "timeout": 0}
+    times, jerks, returns = [], [], []
+    try:
+        for i in range(missions):
+            obs, _ = env.reset(seed=seed + i)
+            steps, total, prev_w, outcome = [], 0.0, 0.0, None
+            while outcome is None:
+                action = np.asarray(act(obs), dtype=np.float32)
+                next_obs, reward, terminated, truncated, info = env.step(action)
+                w = float(info["executed"][1])
+                jerks.append(abs(w - prev_w))
+                prev_w = w
+                total += reward
+                steps.append((obs, action, reward, next_obs, terminated, truncated))
+                obs = next_obs
+                if terminated or truncated:
+                    outcome = info["outcome"]
+            outcomes[outcome] += 1
+            returns.append(total)
+            if outcome == "arrived":
+                times.append(len(steps) * config.control_dt)
+            if record is not None:
+                record(seed + i, steps, outcome)
+            if progress:
+                print(
+                    f"mission {i + 1}/{missions}: {outcome} after {len(steps)} steps",
+                    file=sys.stderr,
+                )
+    finally:
+        env.close()
+    return EvalResult(
+        missions=missions,
+        arrivals=outcomes["arrived"],
+        collisions=outcomes["collided"],
+        timeouts=outcomes["timeout"],
+        mean_time_to_goal_s=float(np.mean(times)) if times else None,
+        smoothness=float(np.mean(jerks)) if jerks else 0.0,
+        mean_return=float(np.mean(returns)),
+    )
+
+
+def pool_recorder(pool, world: str) -> Callable[[int, list, str], None]:
+    """Store evaluation missions in the pool as source ``eval``."""
+
+    def record(seed: int, steps: list, outcome: str) -> None:
+        episode = pool.start_episode(
+            "eval", world, seed, sim_version=SIM_VERSION, layout_version=LAYOUT_VERSION
+        )
+        cols = list(zip(*steps, strict=True))
+        pool.append_steps(episode, *(np.asarray(c) for c in cols))
+        pool.end_episode(episode, outcome)
+
+    return record
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--checkpoint",
+        required=True,
+        type=Path,
+        help="actor.pt or the checkpoint directory holding it",
+    )
+    parser.add_argument("--world", default=None, help="world to evaluate in (default: card's)")
+    parser.add_argument("--missions", type=int, default=20, help="number of missions")
+    parser.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="first mission seed")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument(
+        "--database-url", default=None, help="also store the missions in this pool as source 'eval'"
+    )
+
+
+def format_table(result: EvalResult) -> str:
+    ttg = "-" if result.mean_time_to_goal_s is None else f"{result.mean_time_to_goal_s:.1f} s"
+    rows = [
+        ("missions", result.missions),
+        ("arrivals", result.arrivals),
+        ("collisions", result.collisions),
+        ("timeouts", result.timeouts),
+        ("mean time to goal", ttg),
+        ("smoothness (mean |dw|)", f"{result.smoothness:.4f}"),
+        ("mean return", f"{result.mean_return:.1f}"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.learner.policy import load_policy
+
+    policy = load_policy(args.checkpoint)
+    world = args.world or policy.card["world"]
+    pool = None
+    if args.database_url:
+        from app.storage.pool import Pool
+
+        pool = Pool.from_url(args.database_url)
+    try:
+        result = evaluate(
+            policy.act,
+            world,
+            args.missions,
+            args.seed,
+            record=pool_recorder(pool, world) if pool else None,
+            progress=not args.json,
+        )
+    finally:
+        if pool is not None:
+            pool.close()
+    print(json.dumps(result.to_dict(), indent=2) if args.json else format_table(result))
+    return 0

@@ -1,0 +1,56 @@
+"""The paper's actor and critic (REFERENCE.md section 1).
+
+The actor ends in a sigmoid for the linear-velocity fraction and a tanh for the angular one,
+which is exactly the environment's action ([0, 1] x [-1, 1]); the bounds are registered
+buffers so that they travel with the weights into checkpoints and exports.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from app.game.layout import ACT_DIM, ACTION_HIGH, ACTION_LOW, OBS_DIM
+
+
+class Actor(nn.Module):
+    """obs -> 3 x Dense(hidden, ReLU) -> [sigmoid(v), tanh(w)]."""
+
+    def __init__(self, hidden: int = 500, obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM):
+        super().__init__()
+        if act_dim != 2:
+            raise ValueError(
+                f"the actor's heads are [sigmoid v, tanh w]; act_dim must be 2, got {act_dim}"
+            )
+        self.body = nn.Sequential(
+            nn.Linear(obs_dim, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, act_dim),
+        )
+        self.register_buffer("action_low", torch.tensor(ACTION_LOW, dtype=torch.float32))
+        self.register_buffer("action_high", torch.tensor(ACTION_HIGH, dtype=torch.float32))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        z = self.body(obs)
+        return torch.cat([torch.sigmoid(z[..., :1]), torch.tanh(z[..., 1:])], dim=-1)
+
+
+class Critic(nn.Module):
+    """Q(s, a): the state through three dense layers, the action joining the second one."""
+
+    def __init__(self, hidden: int = 500, obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM):
+        super().__init__()
+        self.state_in = nn.Linear(obs_dim, hidden)
+        self.merge = nn.Linear(hidden + act_dim, hidden)
+        self.third = nn.Linear(hidden, hidden)
+        self.q_out = nn.Linear(hidden, 1)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        h = torch.relu(self.state_in(obs))
+        h = torch.relu(self.merge(torch.cat([h, action], dim=-1)))
+        h = torch.relu(self.third(h))
+        return self.q_out(h).squeeze(-1)

@@ -1,0 +1,234 @@
+"""Prioritized replay with a permanent demonstration region.
+
+Slots ``[0, n_demo)`` hold demonstrations (human and scripted steps) in arrival order and are
+never overwritten; the learner's own steps live in a ring over ``[n_demo, capacity)``. A
+demonstration that arrives after the ring has grown into its slot takes that slot from the
+agent step that held it (agent steps are the evictable kind), and the ring shrinks by one.
+Sampling is proportional to ``p^alpha`` through a :class:`SumTree`; ``alpha = 0`` is uniform
+replay, which is how the ``ddpg`` preset runs through the same code.
+
+Importance weights ``w_i = (N P_i)^-beta`` are normalised by the batch maximum, so the
+largest weight in a batch is 1 (and ``N`` cancels).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from app.game.layout import ACT_DIM, OBS_DIM
+from app.learner.sum_tree import SumTree
+
+
+class ReplayError(ValueError):
+    """Bad input to the replay buffer (shape, non-finite values, overfull demo region)."""
+
+
+class Batch(NamedTuple):
+    obs: torch.Tensor  # float32 [B, 28]
+    actions: torch.Tensor  # float32 [B, 2]
+    rewards: torch.Tensor  # float32 [B]
+    next_obs: torch.Tensor  # float32 [B, 28]
+    terminated: torch.Tensor  # float32 [B], 1.0 where the episode really ended
+    weights: torch.Tensor  # float32 [B], importance weights, max 1
+    is_demo: torch.Tensor  # bool [B]
+    indices: np.ndarray  # int64 [B], slots for update_priorities
+
+
+class ReplayBuffer:
+    """
+    :param capacity: total slots, demonstrations included.
+    :param alpha: priority exponent (0 = uniform).
+    :param eps_demo: extra priority of demonstration slots (added on every update).
+    :param seed: seed of the sampling generator.
+    """
+
+    def __init__(
+        self,
+        capacity: int,
+        *,
+        alpha: float,
+        eps_demo: float = 0.0,
+        seed: int = 0,
+        obs_dim: int = OBS_DIM,
+        act_dim: int = ACT_DIM,
+    ):
+        if capacity < 1:
+            raise ReplayError(f"replay capacity must be >= 1, got {capacity}")
+        if alpha < 0:
+            raise ReplayError(f"replay alpha must be >= 0, got {alpha}")
+        self.capacity = int(capacity)
+        self.alpha = float(alpha)
+        self.eps_demo = float(eps_demo)
+        self.rng = np.random.default_rng(seed)
+        # one packed float32 row per slot, so that a batch is a single gather
+        self._cols = _columns(obs_dim, act_dim)
+        self.data = np.zeros((capacity, self._cols["terminated"].stop), dtype=np.float32)
+        self.tree = SumTree(capacity)
+        self.max_priority = 1.0
+        self.n_demo = 0
+        self.n_agent = 0
+        self._ptr = 0  # next agent slot, always in [n_demo, capacity)
+
+    def __len__(self) -> int:
+        return self.n_demo + self.n_agent
+
+    def add(
+        self,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+        is_demo: np.ndarray,
+    ) -> None:
+        """Copy N transitions in, each at the current maximum priority."""
+        fields, is_demo = self._checked(obs, actions, rewards, next_obs, terminated, is_demo)
+        demo_rows = np.flatnonzero(is_demo)
+        agent_rows = np.flatnonzero(~is_demo)
+        if demo_rows.size:
+            self._write(self._demo_slots(demo_rows.size), demo_rows, fields)
+        if agent_rows.size:
+            self._write(self._agent_slots(agent_rows.size), agent_rows, fields)
+
+    def sample(self, batch_size: int, beta: float) -> Batch:
+        if len(self) == 0:
+            raise ReplayError("cannot sample from an empty replay buffer")
+        idx = self.tree.sample(batch_size, self.rng)
+        p = self.tree.get(idx)
+        weights = (p / p.min()) ** -beta if beta > 0 else np.ones(batch_size)
+        rows = torch.from_numpy(self.data.take(idx, axis=0))
+        cols = self._cols
+        return Batch(
+            obs=rows[:, cols["obs"]],
+            actions=rows[:, cols["actions"]],
+            rewards=rows[:, cols["rewards"]].squeeze(-1),
+            next_obs=rows[:, cols["next_obs"]],
+            terminated=rows[:, cols["terminated"]].squeeze(-1),
+            weights=torch.from_numpy(weights.astype(np.float32)),
+            is_demo=torch.from_numpy(idx < self.n_demo),
+            indices=idx,
+        )
+
+    def column(self, name: str) -> np.ndarray:
+        """A view of one stored field over all slots (obs, actions, rewards, ...)."""
+        return self.data[:, self._cols[name]]
+
+    def update_priorities(self, indices: np.ndarray, priorities: np.ndarray) -> None:
+        """Store raw priorities p_i (eps and eps_D already included); sampling uses p^alpha."""
+        idx = np.asarray(indices, dtype=np.int64)
+        priorities = np.asarray(priorities, dtype=np.float64)
+        if idx.shape != priorities.shape:
+            raise ReplayError(f"update_priorities: {idx.size} indices, {priorities.size} values")
+        if idx.size == 0:
+            return
+        top = priorities.max()
+        if not (np.isfinite(top) and priorities.min() > 0):  # NaN fails both comparisons
+            raise ReplayError("priorities must be finite and > 0")
+        if idx.min() < 0 or idx.max() >= len(self):  # filled slots are always [0, len)
+            raise ReplayError(f"update_priorities: slot out of range [0, {len(self)})")
+        self.max_priority = max(self.max_priority, float(top))
+        self.tree.update(idx, priorities**self.alpha, checked=False)
+
+    def demo_share(self) -> float:
+        return self.n_demo / len(self) if len(self) else 0.0
+
+    # -- internals -------------------------------------------------------------------------
+
+    def _checked(
+        self, obs, actions, rewards, next_obs, terminated, is_demo
+    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        fields = {
+            "obs": np.asarray(obs, dtype=np.float32),
+            "actions": np.asarray(actions, dtype=np.float32),
+            "rewards": np.asarray(rewards, dtype=np.float32),
+            "next_obs": np.asarray(next_obs, dtype=np.float32),
+            "terminated": np.asarray(terminated, dtype=bool).astype(np.float32),
+        }
+        is_demo = np.asarray(is_demo, dtype=bool)
+        n = fields["obs"].shape[0] if fields["obs"].ndim == 2 else -1
+        widths = {name: cols.stop - cols.start for name, cols in self._cols.items()}
+        for name, arr in [*fields.items(), ("is_demo", is_demo)]:
+            shape = (n,) if name in ("rewards", "terminated", "is_demo") else (n, widths[name])
+            if arr.shape != shape:
+                raise ReplayError(f"replay add: {name} has shape {arr.shape}, expected {shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ReplayError(f"replay add: {name} holds NaN or inf")
+        return fields, is_demo
+
+    def _demo_slots(self, n: int) -> np.ndarray:
+        """Grow the demo region by ``n`` slots and return them, keeping the agent steps there.
+
+        Before the ring has wrapped, the agent steps in those slots (the oldest ones) move to
+        the free end of the ring, so nothing is lost while there is room; once the ring is
+        full, the steps in those slots are evicted, as any agent step would be.
+        """
+        if self.n_demo + n > self.capacity:
+            raise ReplayError(
+                f"replay buffer of {self.capacity} slots cannot hold {self.n_demo + n} "
+                f"demonstrations; raise buffer_size"
+            )
+        old, ring_before = self.n_demo, self.capacity - self.n_demo
+        was_full = self.n_agent == ring_before
+        self.n_demo += n
+        ring_after = self.capacity - self.n_demo
+        if not was_full:
+            displaced = min(n, self.n_agent)
+            survivors = self.n_agent - displaced  # already start at the new n_demo
+            dst = self.n_demo + survivors
+            moved = min(displaced, self.capacity - dst)
+            if moved:
+                src = np.arange(old, old + moved)
+                dst_slots = np.arange(dst, dst + moved)
+                self.data[dst_slots] = self.data[src]
+                self.tree.update(dst_slots, self.tree.get(src), checked=False)
+            self.n_agent = survivors + moved
+        else:
+            self.n_agent = ring_after
+        if self.n_agent < ring_after:
+            self._ptr = self.n_demo + self.n_agent
+        elif was_full:  # ptr marks the oldest step; keep it unless a demo took its slot
+            self._ptr = max(self._ptr, self.n_demo) if ring_after else self.n_demo
+        else:  # the moved steps just filled the ring: overwrite from its start
+            self._ptr = self.n_demo
+        return np.arange(old, self.n_demo)
+
+    def _agent_slots(self, n: int) -> np.ndarray:
+        ring = self.capacity - self.n_demo
+        if ring <= 0:
+            raise ReplayError(
+                f"replay buffer of {self.capacity} slots is full of demonstrations; "
+                f"no room for agent steps; raise buffer_size"
+            )
+        if n > ring:  # only the newest `ring` steps of this call can survive
+            raise ReplayError(
+                f"replay add: {n} agent steps in one call exceed the ring of "
+                f"{ring} slots; add them in smaller chunks"
+            )
+        offsets = (self._ptr - self.n_demo + np.arange(n)) % ring
+        slots = self.n_demo + offsets
+        self._ptr = self.n_demo + (self._ptr - self.n_demo + n) % ring
+        self.n_agent = min(ring, self.n_agent + n)
+        return slots
+
+    def _write(self, slots: np.ndarray, rows: np.ndarray, fields: dict[str, np.ndarray]) -> None:
+        for name, values in fields.items():
+            self.data[slots, self._cols[name]] = values[rows].reshape(rows.size, -1)
+        self.tree.update(slots, np.full(slots.size, self.max_priority**self.alpha))
+
+
+def _columns(obs_dim: int, act_dim: int) -> dict[str, slice]:
+    widths = {
+        "obs": obs_dim,
+        "actions": act_dim,
+        "rewards": 1,
+        "next_obs": obs_dim,
+        "terminated": 1,
+    }
+    cols, start = {}, 0
+    for name, width in widths.items():
+        cols[name] = slice(start, start + width)
+        start += width
+    return cols

@@ -1,0 +1,110 @@
+"""A binary sum tree over numpy arrays: batched prefix-sum search and batched updates.
+
+The released code renormalised a flat array in O(N) for every sample (REFERENCE.md section 2);
+here a batch of B lookups or updates costs O(B log N) plus a constant, and the Python loops run
+over the tree's depth, never over the batch.
+
+Layout: ``tree[1]`` is the root, node ``i`` has children ``2i`` and ``2i + 1``, leaf ``j`` sits
+at ``size + j`` with ``size`` the capacity rounded up to a power of two; so the two children of
+node ``i`` are row ``i`` of ``tree.reshape(-1, 2)`` and one gather fetches both. Parents are
+always recomputed as the sum of their children (never patched by deltas), so rounding errors
+do not accumulate and duplicate indices in one update need no special care.
+
+Speed: the top ``DENSE_LEVELS`` levels (4096 nodes) are not walked node by node. A search
+starts with one cumulative sum over that level and a ``searchsorted`` for the whole batch,
+then descends the remaining levels; an update walks the lower levels for the touched leaves
+and then recomputes the small top part whole. At a million leaves that halves the Python-level
+work of a plain 20-level walk (``navcoach bench learner`` measures it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+DENSE_LEVELS = 12
+
+
+class SumTree:
+    def __init__(self, capacity: int):
+        if capacity < 1:
+            raise ValueError(f"sum tree capacity must be >= 1, got {capacity}")
+        self.capacity = int(capacity)
+        self.depth = max(1, int(np.ceil(np.log2(self.capacity))))
+        self.size = 1 << self.depth
+        self.tree = np.zeros(2 * self.size, dtype=np.float64)
+        self._top = min(self.depth, DENSE_LEVELS)  # level searched by cumsum
+
+    @property
+    def total(self) -> float:
+        return float(self.tree[1])
+
+    def get(self, indices: np.ndarray) -> np.ndarray:
+        """The leaf values at ``indices``."""
+        return self.tree[self.size + np.asarray(indices, dtype=np.int64)]
+
+    def update(self, indices: np.ndarray, values: np.ndarray, *, checked: bool = True) -> None:
+        """Set leaves ``indices`` to ``values``; with duplicates the last value wins.
+
+        ``checked=False`` skips validation, for callers that have validated already (the
+        replay buffer, whose indices come from this tree and whose values it checks).
+        """
+        idx = np.asarray(indices, dtype=np.int64).ravel()
+        vals = np.asarray(values, dtype=np.float64).ravel()
+        if checked:
+            if idx.shape != vals.shape:
+                raise ValueError(f"sum tree update: {idx.size} indices but {vals.size} values")
+            if idx.size and (idx.min() < 0 or idx.max() >= self.capacity):
+                raise IndexError(f"sum tree index out of range [0, {self.capacity})")
+            if idx.size and (not np.all(np.isfinite(vals)) or vals.min() < 0):
+                raise ValueError("sum tree values must be finite and >= 0")
+        if idx.size == 0:
+            return
+        tree = self.tree
+        node = idx + self.size
+        tree[node] = vals  # numpy's fancy assignment keeps the last of repeated indices
+        for _ in range(self.depth - self._top):
+            node >>= 1
+            left = node << 1
+            tree[node] = tree[left] + tree[left + 1]
+        for level in range(self._top - 1, -1, -1):
+            lo = 1 << level
+            np.add(tree[2 * lo : 4 * lo : 2], tree[2 * lo + 1 : 4 * lo : 2], out=tree[lo : 2 * lo])
+
+    def find(self, prefix: np.ndarray) -> np.ndarray:
+        """For each u, the leaf j with cumsum(leaves)[j - 1] <= u < cumsum(leaves)[j].
+
+        Values outside [0, total) are clipped into it, and a leaf of value 0 is never
+        returned while the tree holds any positive value (rounding cannot land on one).
+        """
+        u = np.asarray(prefix, dtype=np.float64).ravel()
+        lo = 1 << self._top
+        level = self.tree[lo : 2 * lo]
+        csum = np.cumsum(level)
+        j = np.minimum(np.searchsorted(csum, u, side="right"), lo - 1)
+        u = np.maximum(u - (csum[j] - level[j]), 0.0)
+        node = j + lo
+        tree = self.tree
+        for _ in range(self.depth - self._top):
+            node <<= 1
+            left = tree[node]
+            go_right = u >= left
+            u -= left * go_right
+            node += go_right
+        leaf = node - self.size
+        zero = self.tree[node] == 0
+        if zero.any():  # u fell one ulp past a subtree: take the nearest positive leaf below
+            leaf[zero] = [self._positive_leaf_at_or_before(i) for i in leaf[zero]]
+        return leaf
+
+    def _positive_leaf_at_or_before(self, leaf: int) -> int:
+        leaves = self.tree[self.size : self.size + self.capacity]
+        before = np.flatnonzero(leaves[: leaf + 1] > 0)
+        return int(before[-1]) if before.size else int(np.flatnonzero(leaves > 0)[0])
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
+        """Stratified proportional sampling: one uniform draw in each of B equal segments."""
+        total = self.tree[1]
+        if total <= 0:
+            raise ValueError("cannot sample from an empty sum tree (total priority is 0)")
+        u = (np.arange(batch_size) + rng.random(batch_size)) * (total / batch_size)
+        return self.find(u)

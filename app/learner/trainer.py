@@ -1,0 +1,392 @@
+"""The training loop: self-play in its own world, the pool tailed for demonstrations,
+gradient steps at ``updates_per_step``, heartbeats, metrics, checkpoints and evaluations.
+
+Everything goes through the storage API: self-play steps are written to the pool as source
+``agent`` (with this run's id), demonstrations are read from it by watermark while training
+runs, so steps that players record during a run join the buffer within ``pool_poll_s``.
+Resuming after a kill follows the rule in :mod:`app.learner.agent_log`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from app.game import SIM_VERSION
+from app.game.config import EnvConfig
+from app.game.env import NavEnv
+from app.game.layout import LAYOUT_VERSION
+from app.learner import checkpoint as ckpt
+from app.learner.agent_log import AgentLog, match_blocks
+from app.learner.config import LearnerConfig
+from app.learner.ddpg import DDPGAgent, UpdateStats
+from app.learner.evaluate import evaluate
+from app.learner.noise import ExplorationNoise
+from app.learner.policy import model_card
+from app.learner.replay import ReplayBuffer
+
+DEMO_SOURCES = ("human", "scripted")
+AGENT_SOURCE = "agent"
+
+
+def episode_seed(run_seed: int, episode_index: int) -> int:
+    """The self-play episode's seed: reproducible from the run seed and the episode number."""
+    return int(np.random.SeedSequence([run_seed, episode_index]).generate_state(1)[0] >> 1)
+
+
+@dataclass
+class _Episode:
+    pool_id: int
+    obs: np.ndarray
+    rows: list[tuple] = field(default_factory=list)  # steps not yet written to the pool
+    total: float = 0.0
+
+
+@dataclass
+class _Window:
+    """Sums since the last metrics row; tensors are summed without a sync per update."""
+
+    started: float
+    steps: int = 0
+    updates: int = 0
+    critic_loss: torch.Tensor = field(default_factory=lambda: torch.zeros(()))
+    actor_loss: torch.Tensor = field(default_factory=lambda: torch.zeros(()))
+    q_mean: torch.Tensor = field(default_factory=lambda: torch.zeros(()))
+    demo_fraction: torch.Tensor = field(default_factory=lambda: torch.zeros(()))
+    returns: list[float] = field(default_factory=list)
+
+    def add(self, stats: UpdateStats) -> None:
+        self.updates += 1
+        self.critic_loss += stats.critic_loss
+        self.actor_loss += stats.actor_loss
+        self.q_mean += stats.q_mean
+        self.demo_fraction += stats.demo_fraction
+
+
+class Trainer:
+    """
+    :param pool: a :class:`app.storage.pool.Pool`.
+    :param run_id: the run row this learner reports to (created by the caller).
+    :param total_steps: self-play environment steps to reach (counted across resumes).
+    :param demo_sources: pool sources used as demonstrations (when ``config.use_demos``).
+    """
+
+    def __init__(
+        self,
+        pool,
+        run_id: int,
+        world: str,
+        preset: str,
+        config: LearnerConfig,
+        total_steps: int,
+        seed: int,
+        checkpoint_root: Path,
+        env_config: EnvConfig | None = None,
+        demo_sources: tuple[str, ...] = DEMO_SOURCES,
+        progress: bool = True,
+    ):
+        if total_steps < 1:
+            raise ValueError(f"steps must be >= 1, got {total_steps}")
+        bad = sorted(set(demo_sources) - set(DEMO_SOURCES))
+        if bad:
+            raise ValueError(f"demo sources {bad} are unknown; use any of {DEMO_SOURCES}")
+        self.pool, self.run_id, self.world, self.preset = pool, run_id, world, preset
+        self.config, self.total_steps, self.seed = config, total_steps, seed
+        self.checkpoint_root = Path(checkpoint_root)
+        self.env_config = env_config or EnvConfig()
+        self.demo_sources = tuple(demo_sources) if config.use_demos else ()
+        self.progress = progress
+        if config.torch_threads:
+            torch.set_num_threads(config.torch_threads)
+        self.agent = DDPGAgent(config, seed=seed)
+        self.buffer = ReplayBuffer(
+            config.buffer_size, alpha=config.per_alpha, eps_demo=config.per_eps_demo, seed=seed
+        )
+        self.noise = ExplorationNoise(config, seed=seed)
+        self.log = AgentLog(ckpt.run_dir(self.checkpoint_root, run_id))
+        self.env: NavEnv | None = None
+        self.env_steps = 0
+        self.episodes = 0
+        self.update_credit = 0.0
+        self.demo_watermark = 0
+        self.rewards: deque[float] = deque(maxlen=config.reward_window)
+        self.episode: _Episode | None = None
+        self.stop_requested = False
+        self.last_checkpoint_step = -1
+
+    # -- set-up and resume ------------------------------------------------------------------
+
+    def resume(self) -> str:
+        """Restore nets from the newest checkpoint and the buffer from the pool."""
+        log_state = self.log.read()
+        for episode_id in log_state.episodes:
+            if episode_id not in log_state.ended:
+                self._end_in_pool(episode_id, "aborted")
+        self.episodes = len(log_state.episodes)
+
+        def take(batch, rows: np.ndarray) -> None:
+            self.buffer.add(
+                batch.obs[rows],
+                batch.actions[rows],
+                batch.rewards[rows],
+                batch.next_obs[rows],
+                batch.terminated[rows],
+                np.zeros(rows.size, dtype=bool),
+            )
+            self.rewards.extend(batch.rewards[rows].tolist())
+            self.env_steps += rows.size
+
+        if log_state.blocks:
+            chunks = self.pool.read_transitions(0, sources=[AGENT_SOURCE], world=self.world)
+            match_blocks(chunks, log_state.blocks, take)
+        latest = ckpt.latest_checkpoint(self.checkpoint_root, self.run_id)
+        if latest is None:
+            how = "fresh start" if not log_state.blocks else "no checkpoint: fresh networks"
+        else:
+            state = ckpt.load_state(latest)
+            self.agent.load_state_dict(state["agent"])
+            self.noise.load_state_dict(state["noise"])
+            self.buffer.rng.bit_generator.state = state["buffer_rng"]
+            self.buffer.max_priority = state["max_priority"]
+            self.update_credit = state["update_credit"]
+            torch.set_rng_state(state["torch_rng"])
+            self.last_checkpoint_step = state["env_steps"]
+            how = f"resumed from {latest.name}"
+        self._tail_demos()
+        return (
+            f"{how}; {self.env_steps} own steps and {self.buffer.n_demo} demonstrations "
+            f"in the buffer"
+        )
+
+    def _end_in_pool(self, episode_id: int, outcome: str) -> None:
+        from app.storage.pool import PoolError
+
+        # already closed (e.g. by the server's clean-up of open episodes) is fine
+        with contextlib.suppress(PoolError):
+            self.pool.end_episode(episode_id, outcome)
+        self.log.ended(episode_id)
+
+    def _tail_demos(self) -> None:
+        if not self.demo_sources:
+            return
+        for batch in self.pool.read_transitions(
+            self.demo_watermark, sources=self.demo_sources, world=self.world
+        ):
+            self.buffer.add(
+                batch.obs,
+                batch.actions,
+                batch.rewards,
+                batch.next_obs,
+                batch.terminated,
+                np.ones(len(batch), dtype=bool),
+            )
+            self.demo_watermark = int(batch.ids[-1])
+
+    # -- self-play -------------------------------------------------------------------------
+
+    def _start_episode(self) -> None:
+        seed = episode_seed(self.seed, self.episodes)
+        obs, _ = self.env.reset(seed=seed)
+        pool_id = self.pool.start_episode(
+            AGENT_SOURCE,
+            self.world,
+            seed,
+            run_id=self.run_id,
+            sim_version=SIM_VERSION,
+            layout_version=LAYOUT_VERSION,
+            meta={"preset": self.preset},
+        )
+        self.log.started(pool_id)
+        self.episodes += 1
+        self.noise.reset()
+        self.episode = _Episode(pool_id, obs)
+
+    def _flush(self) -> None:
+        ep = self.episode
+        if ep is None or not ep.rows:
+            return
+        obs, actions, rewards, next_obs, term, trunc = (
+            np.asarray(c) for c in zip(*ep.rows, strict=True)
+        )
+        self.log.block(ep.pool_id, obs, actions, rewards)
+        self.pool.append_steps(ep.pool_id, obs, actions, rewards, next_obs, term, trunc)
+        ep.rows.clear()
+
+    def _env_step(self) -> float | None:
+        """One self-play step; returns the episode's return when it ended."""
+        if self.episode is None:
+            self._start_episode()
+        ep = self.episode
+        action = self.noise.perturb(self.agent.act(ep.obs), self.env_steps)
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        row = (ep.obs, action, np.float32(reward), next_obs, terminated, truncated)
+        ep.rows.append(row)
+        self.buffer.add(
+            ep.obs[None],
+            action[None],
+            np.array([reward], np.float32),
+            next_obs[None],
+            np.array([terminated]),
+            np.zeros(1, dtype=bool),
+        )
+        self.rewards.append(float(reward))
+        ep.total += reward
+        ep.obs = next_obs
+        self.env_steps += 1
+        if terminated or truncated:
+            self._flush()
+            self.pool.end_episode(ep.pool_id, info["outcome"])
+            self.log.ended(ep.pool_id)
+            self.episode = None
+            return ep.total
+        if len(ep.rows) >= self.config.flush_steps:
+            self._flush()
+        return None
+
+    def _maybe_update(self, window: _Window) -> None:
+        cfg = self.config
+        if len(self.buffer) < max(cfg.learning_starts, cfg.batch_size):
+            return
+        self.update_credit += cfg.updates_per_step
+        while self.update_credit >= 1.0:
+            self.update_credit -= 1.0
+            beta = cfg.per_beta0 + (1.0 - cfg.per_beta0) * min(
+                1.0, self.env_steps / cfg.per_beta_steps
+            )
+            batch = self.buffer.sample(cfg.batch_size, beta)
+            stats = self.agent.update(batch)
+            self.buffer.update_priorities(batch.indices, stats.priorities)
+            window.add(stats)
+
+    # -- reporting --------------------------------------------------------------------------
+
+    def _report(self, window: _Window, now: float) -> None:
+        elapsed = max(now - window.started, 1e-9)
+        values = {
+            "env_steps_per_s": window.steps / elapsed,
+            "updates_per_s": window.updates / elapsed,
+        }
+        if self.rewards:
+            values["reward_mean"] = float(np.mean(self.rewards))
+        if window.updates:
+            n = window.updates
+            values.update(
+                critic_loss=window.critic_loss.item() / n,
+                actor_loss=window.actor_loss.item() / n,
+                q_mean=window.q_mean.item() / n,
+                demo_fraction=window.demo_fraction.item() / n,
+            )
+        if window.returns:
+            values["episode_return"] = float(np.mean(window.returns))
+        values = {k: v for k, v in values.items() if np.isfinite(v)}
+        self.pool.add_metrics(self.run_id, self.env_steps, values)
+        message = (
+            f"step {self.env_steps}/{self.total_steps}, "
+            f"{values['env_steps_per_s']:.0f} steps/s, "
+            f"{values['updates_per_s']:.1f} updates/s, buffer {len(self.buffer)} "
+            f"({self.buffer.n_demo} demos)"
+        )
+        self.pool.heartbeat(
+            self.run_id, "running", step=self.env_steps, message=message, pid=os.getpid()
+        )
+        if self.progress:
+            print(
+                message
+                + (f", reward_mean {values['reward_mean']:.2f}" if "reward_mean" in values else ""),
+                file=sys.stderr,
+            )
+
+    def checkpoint(self, run_eval: bool) -> Path:
+        """Save a checkpoint at the current step (after writing pending steps to the pool)."""
+        self._flush()
+        eval_results = None
+        if run_eval and self.config.eval_missions > 0:
+            result = evaluate(
+                self.agent.act, self.world, self.config.eval_missions, env_config=self.env_config
+            )
+            eval_results = result.to_dict()
+            self.pool.add_metrics(self.run_id, self.env_steps, result.metrics())
+        card = model_card(
+            hidden=self.config.hidden,
+            world=self.world,
+            steps=self.env_steps,
+            run_id=self.run_id,
+            preset=self.preset,
+            eval_results=eval_results,
+            robot=self.env_config.robot,
+        )
+        state = {
+            "agent": self.agent.state_dict(),
+            "noise": self.noise.state_dict(),
+            "buffer_rng": self.buffer.rng.bit_generator.state,
+            "max_priority": self.buffer.max_priority,
+            "update_credit": self.update_credit,
+            "torch_rng": torch.get_rng_state(),
+            "env_steps": self.env_steps,
+            "episodes": self.episodes,
+            "demo_watermark": self.demo_watermark,
+            "config": self.config.to_dict(),
+            "env_config": self.env_config.to_dict(),
+            "world": self.world,
+            "preset": self.preset,
+            "seed": self.seed,
+        }
+        path = ckpt.save_checkpoint(
+            self.checkpoint_root, self.run_id, self.env_steps, self.agent.actor, card, state
+        )
+        self.pool.add_checkpoint(self.run_id, self.env_steps, str(path), eval_results)
+        self.last_checkpoint_step = self.env_steps
+        return path
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    def run(self) -> str:
+        """Train until ``total_steps``; returns the final status ("finished" or "stopped")."""
+        cfg = self.config
+        message = self.resume()
+        self.pool.heartbeat(
+            self.run_id, "running", step=self.env_steps, message=message, pid=os.getpid()
+        )
+        if self.progress:
+            print(f"run {self.run_id}: {message}", file=sys.stderr)
+        self.env = NavEnv(self.world, self.env_config)
+        now = time.monotonic()
+        window, next_poll, next_report = _Window(now), now + cfg.pool_poll_s, now + cfg.heartbeat_s
+        try:
+            while self.env_steps < self.total_steps and not self.stop_requested:
+                ended = self._env_step()
+                window.steps += 1
+                if ended is not None:
+                    window.returns.append(ended)
+                self._maybe_update(window)
+                now = time.monotonic()
+                if now >= next_poll:
+                    self._tail_demos()
+                    next_poll = now + cfg.pool_poll_s
+                if now >= next_report:
+                    self._report(window, now)
+                    window, next_report = _Window(now), now + cfg.heartbeat_s
+                if self.env_steps % cfg.checkpoint_every == 0:
+                    self.checkpoint(run_eval=self._eval_due())
+            if self.last_checkpoint_step != self.env_steps:
+                self.checkpoint(run_eval=self.env_steps >= self.total_steps)
+            self._report(window, time.monotonic())
+        finally:
+            self.env.close()
+        if self.episode is not None:  # stopped mid-episode: its stored steps stay valid
+            self._end_in_pool(self.episode.pool_id, "aborted")
+            self.episode = None
+        return "finished" if self.env_steps >= self.total_steps else "stopped"
+
+    def _eval_due(self) -> bool:
+        """True when a multiple of ``eval_every`` was passed since the last checkpoint."""
+        every = self.config.eval_every
+        return every > 0 and self.env_steps // every > max(self.last_checkpoint_step, 0) // every
