@@ -5,12 +5,14 @@ Kept out of conftest.py (shared with the game-server tests) so these tests own t
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 
 from app.game.layout import ACT_DIM, LAYOUT_VERSION, OBS_DIM
@@ -72,3 +74,48 @@ def wait_for(predicate: Callable[[], object], timeout_s: float, what: str) -> ob
             return value
         time.sleep(0.1)
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--headless=new",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
+REQUIRE_BROWSER = os.environ.get("NAVCOACH_TEST_REQUIRE_BROWSER") == "1"
+
+
+@contextmanager
+def chromium_page(profile_dir: Path, width: int = 1280, height: int = 1400) -> Iterator:
+    """A page of Debian's headless Chromium with a fresh profile; skips when it is missing
+    (fails instead under NAVCOACH_TEST_REQUIRE_BROWSER=1)."""
+    if not CHROMIUM.exists():
+        if REQUIRE_BROWSER:
+            pytest.fail(f"NAVCOACH_TEST_REQUIRE_BROWSER=1 but {CHROMIUM} is missing")
+        pytest.skip(f"headless Chromium is not installed ({CHROMIUM}); `make browser`")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        context = playwright.chromium.launch_persistent_context(
+            str(profile_dir),
+            executable_path=str(CHROMIUM),
+            headless=True,
+            args=CHROMIUM_ARGS,
+            viewport={"width": width, "height": height},
+        )
+        try:
+            yield context.pages[0] if context.pages else context.new_page()
+        finally:
+            context.close()
+
+
+def screenshot(page, name: str) -> Path:
+    ARTIFACTS.mkdir(exist_ok=True)
+    path = ARTIFACTS / name
+    page.screenshot(path=str(path), full_page=True)
+    return path

@@ -1,0 +1,80 @@
+"""Headless Chromium on the leaderboard: a scripted player's score appears, and a score set
+after the page loaded appears without a reload (the page refreshes itself)."""
+
+from __future__ import annotations
+
+import asyncio
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+
+from app.game.demonstrator import ScriptedDemonstrator
+from app.server.game_client import GameClient, create_player
+from tests.server.game_server import running_server
+from tests.server.operate_support import chromium_page, screenshot
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+EPISODE_STEPS = 40
+PAGE_TIMEOUT_MS = 20_000
+
+
+@pytest.fixture
+def short_missions(monkeypatch):
+    from app.game.config import EnvConfig
+    from app.game.env import NavEnv
+
+    monkeypatch.setattr(
+        "app.server.routes.game._make_env",
+        lambda world: NavEnv(world, EnvConfig(max_steps=EPISODE_STEPS)),
+    )
+
+
+def play_as_player(base: str, name: str, world: str) -> dict:
+    """A player whose keys are pressed by the scripted demonstrator: stored as human play."""
+    player = create_player(base, name)
+
+    async def play() -> dict:
+        client = GameClient(base, player["token"], world=world, driver="human")
+        await client.connect()
+        try:
+            return await client.play_episode(ScriptedDemonstrator())
+        finally:
+            await client.close()
+
+    # Playwright's sync API owns this thread's event loop, so the game client gets its own.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        return pool.submit(asyncio.run, play()).result()
+
+
+def row_of(page, name: str):
+    return page.locator("#board tbody tr", has_text=name)
+
+
+def test_leaderboard_shows_scripted_players_and_refreshes(tmp_path, short_missions):
+    with (
+        running_server(tmp_path / "server") as (base, _app),
+        chromium_page(tmp_path / "profile", height=700) as page,
+    ):
+        first = play_as_player(base, "robo-ada", "corridor")
+        page.goto(f"{base}/leaderboard?world=corridor")
+        row = row_of(page, "robo-ada")
+        row.wait_for(timeout=PAGE_TIMEOUT_MS)
+        cells = row.locator("td").all_inner_texts()
+        assert cells[0] == "1" and cells[1] == "robo-ada"
+        assert cells[2] == f"{first['return']:.1f}" and cells[3] == str(first["steps"])
+        assert cells[4] == str(int(first["outcome"] == "arrived")) and cells[5] == "1"
+
+        second = play_as_player(base, "robo-bob", "corridor")
+        row_of(page, "robo-bob").wait_for(timeout=PAGE_TIMEOUT_MS)  # no reload: it refreshed
+        names = [r.split("\t")[1] for r in page.locator("#board tbody tr").all_inner_texts()]
+        better_first = sorted(
+            [("robo-ada", first["return"]), ("robo-bob", second["return"])], key=lambda p: -p[1]
+        )
+        assert names == [name for name, _ in better_first]
+        screenshot(page, "leaderboard.png")
+
+        page.locator("#worlds button", has_text="cluttered").click()
+        page.locator("#board tbody", has_text="nobody has played cluttered yet").wait_for(
+            timeout=PAGE_TIMEOUT_MS
+        )
