@@ -1,10 +1,10 @@
 """``navcoach bench sim``: control steps per second of ``NavEnv`` against bare pybullet.
 
 For each world the scripted demonstrator drives seeded episodes through ``NavEnv.step``
-(laser noise on, as in training). Each episode is then replayed in a second client with
-nothing but the same wheel commands, the same physics substeps and the same ray batch, the
+(laser noise on, as in training). Each step is repeated in a second client with nothing
+but the same wheel command, the same physics substeps and the same ray batch, the
 bare cost of the simulation. Physics is deterministic, so the replay follows the same
-trajectory, which is checked. Env and bare runs alternate episode by episode, so both see
+trajectory, which is checked. The bare twin steps right after each env step, so both see
 the same load on a shared machine. The process is pinned to one core.
 """
 
@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from app.game.demonstrator import ScriptedDemonstrator
 from app.game.env import NavEnv
-from app.game.sim import Simulator
+from app.game.sim import WHEEL_JOINTS, Simulator
 from app.game.worlds import list_worlds
 
 TARGET_STEPS_PER_S = 500.0
@@ -78,85 +78,90 @@ def run_bench(args: argparse.Namespace) -> str:
 
 
 def measure(world: str, steps: int) -> Figures:
-    """Alternate env episodes and their bare replays until ``steps`` control steps ran."""
+    """Step the env and, right after each step, its bare twin with the same wheel command."""
     env = NavEnv(world)
-    bare = Simulator(env.world, env.config)
+    bare = BareTwin(Simulator(env.world, env.config))
     demo = ScriptedDemonstrator()
     fig = Figures()
+    clock = time.perf_counter
     progress = tqdm(total=steps, desc=f"bench sim {world}", unit="step", file=sys.stderr)
     try:
         while fig.steps < steps:
-            t0 = time.perf_counter()
-            obs, info = env.reset(seed=FIRST_SEED + fig.episodes)
-            fig.reset_total += time.perf_counter() - t0
+            t0 = clock()
+            obs, _ = env.reset(seed=FIRST_SEED + fig.episodes)
+            fig.reset_total += clock() - t0
             demo.reset()
-            start, commands, poses = env.start_pose, [], []
+            bare.start(env.start_pose)
             ended = False
-            while not ended and fig.steps + len(commands) < steps:
+            while not ended and fig.steps < steps:
                 action = demo.act(obs)
-                t0 = time.perf_counter()
-                obs, _, terminated, truncated, step_info = env.step(action)
-                fig.env_total += time.perf_counter() - t0
-                commands.append(step_info["executed"])
-                poses.append(step_info["pose"])
+                t0 = clock()
+                obs, _, terminated, truncated, info = env.step(action)
+                fig.env_total += clock() - t0
+                bare.step(info["executed"], info["pose"])
+                fig.steps += 1
                 ended = terminated or truncated
             fig.env_physics += env.step_times.physics
             fig.env_laser += env.step_times.laser
-            physics, laser, final = replay_bare(bare, start, commands, poses)
-            fig.bare_physics += physics
-            fig.bare_laser += laser
-            fig.replay_matched &= final == poses[-1][:2]
-            fig.steps += len(commands)
+            fig.replay_matched &= bare.position() == info["pose"][:2]
             fig.episodes += 1
-            progress.update(len(commands))
+            progress.update(info["step"])
+        fig.bare_physics, fig.bare_laser = bare.physics, bare.laser
     finally:
         progress.close()
         env.close()
-        bare.close()
+        bare.sim.close()
     return fig
 
 
-def replay_bare(
-    sim: Simulator,
-    start: tuple[float, float, float],
-    commands: list[tuple[float, float]],
-    poses: list[tuple[float, float, float]],
-) -> tuple[float, float, tuple[float, float]]:
-    """Run the same wheel commands, substeps and ray batches with nothing else; return the
-    physics and laser seconds and the final (x, y) for the trajectory check."""
-    sim.build(start)
-    client, robot, wheels = sim.client, sim.robot, sim.wheels
-    targets = [sim.wheel_speeds(v, w) for v, w in commands]
-    rays = [sim.laser.rays(*pose) for pose in poses]
-    forces = [sim.config.robot.wheel_max_torque] * len(wheels)
-    substeps = range(sim.config.substeps)
-    step, motors, cast = (
-        client.stepSimulation,
-        client.setJointMotorControlArray,
-        client.rayTestBatch,
-    )
-    physics = laser = 0.0
-    clock = time.perf_counter
-    for target, (ray_from, ray_to) in zip(targets, rays, strict=True):
+class BareTwin:
+    """The bare cost: the same wheel command, substeps and ray batch, and nothing else.
+
+    It runs in its own client from the same start, so (physics being deterministic) it
+    follows the env's trajectory, which ``measure`` checks at the end of every episode.
+    """
+
+    def __init__(self, sim: Simulator) -> None:
+        self.sim = sim
+        self.physics = self.laser = 0.0
+        self._forces = [sim.config.robot.wheel_max_torque] * len(WHEEL_JOINTS)
+        self._substeps = range(sim.config.substeps)
+
+    def start(self, pose: tuple[float, float, float]) -> None:
+        self.sim.build(pose)
+
+    def step(self, command: tuple[float, float], pose: tuple[float, float, float]) -> None:
+        sim, clock = self.sim, time.perf_counter
+        client, target = sim.client, sim.wheel_speeds(*command)
+        ray_from, ray_to = sim.laser.rays(*pose)  # the env's rays, prepared untimed
+        step = client.stepSimulation
         t0 = clock()
-        motors(robot, wheels, pybullet.VELOCITY_CONTROL, targetVelocities=target, forces=forces)
-        for _ in substeps:
+        client.setJointMotorControlArray(
+            sim.robot,
+            sim.wheels,
+            pybullet.VELOCITY_CONTROL,
+            targetVelocities=target,
+            forces=self._forces,
+        )
+        for _ in self._substeps:
             step()
         t1 = clock()
-        cast(ray_from, ray_to, numThreads=1)
+        client.rayTestBatch(ray_from, ray_to, numThreads=1)
         t2 = clock()
-        physics += t1 - t0
-        laser += t2 - t1
-    x, y, _ = sim.pose()
-    return physics, laser, (x, y)
+        self.physics += t1 - t0
+        self.laser += t2 - t1
+
+    def position(self) -> tuple[float, float]:
+        x, y, _ = self.sim.pose()
+        return x, y
 
 
 def report(results: dict[str, Figures], core: str) -> str:
     ms = 1e3
     lines = [
-        f"Scripted demonstrator driving `NavEnv` (laser noise on), pinned to {core}; each",
-        "episode replayed as bare pybullet (same wheel commands, 24 substeps at 240 Hz and one",
-        "24-ray `rayTestBatch` per control step, nothing else) right after it, in the same process.",
+        f"Scripted demonstrator driving `NavEnv` (laser noise on), pinned to {core}; after every",
+        "env step a bare pybullet twin repeats it (same wheel command, 24 substeps at 240 Hz and",
+        "one 24-ray `rayTestBatch`, nothing else) in a second client of the same process.",
         "Times are per control step; resets are not control steps and are listed apart.",
         "",
         "| world | steps | env steps/s | env physics ms | env laser ms | env rest ms "
@@ -186,7 +191,7 @@ def report(results: dict[str, Figures], core: str) -> str:
     matched = all(f.replay_matched for f in results.values())
     lines += [
         "",
-        f"Bare replays ended where the env episodes ended (same trajectory): "
+        f"The bare twin ended every episode where the env did (same trajectory): "
         f"{'yes' if matched else 'NO - the comparison is not like for like'}.",
     ]
     return "\n".join(lines)

@@ -61,6 +61,19 @@ def test_body_contact_collides_below_the_laser(make_env):
     assert info["reward_components"]["collision"] == -200.0
 
 
+def test_obstacles_are_static(make_env):
+    """Pushing into an obstacle never moves it (the released code let robots shove them)."""
+    kerb = {"shape": "box", "size": [0.2, 4.0, 0.1], "position": [0.6, 0.0]}
+    env = make_env(parse_world(world_data(obstacles=[kerb])))
+    env.reset(seed=0)
+    client = env._sim.client
+    (solid,) = env._sim.solid_ids
+    before = client.getBasePositionAndOrientation(solid)
+    run(env, FORWARD)
+    assert client.getBasePositionAndOrientation(solid) == before
+    assert client.getDynamicsInfo(solid, -1)[0] == 0.0  # mass 0: fixed
+
+
 def test_time_limit_truncates_not_terminates(make_env):
     env = make_env(parse_world(world_data()), quiet_config(max_steps=7))
     env.reset(seed=0)
