@@ -17,7 +17,7 @@ from gymnasium.error import ResetNeeded
 from app.game import layout
 from app.game.config import ConfigError, EnvConfig
 from app.game.reward import TIMEOUT, compute_reward
-from app.game.sim import Simulator
+from app.game.sim import Simulator, StepTimes
 from app.game.worlds import World, WorldError, load_world
 
 SEED_BOUND = 2**31 - 1
@@ -62,6 +62,8 @@ class NavEnv(gym.Env):
         self._pose = (0.0, 0.0, 0.0)
         self._ranges = np.full(layout.N_BEAMS, self.config.laser.range_max)
         self._hit = np.zeros(layout.N_BEAMS, dtype=bool)
+        self._true_min = self.config.laser.range_max
+        """Nearest noise-free range: collisions are facts of the world, not of the sensor."""
 
     # -- Gymnasium API ------------------------------------------------------------------
 
@@ -100,6 +102,10 @@ class NavEnv(gym.Env):
         return self._observation(), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Execute [v_fraction, w_fraction] for one control step (clipped to the action box).
+
+        The reward uses the noise-free nearest range and body contact; the observation gets
+        the noisy ranges when laser noise is on."""
         if self._done:
             raise ResetNeeded("call reset() before step(): the episode has ended or not begun")
         v_frac, w_frac = self.check_action(action)
@@ -204,7 +210,7 @@ class NavEnv(gym.Env):
         return self._sim.start
 
     @property
-    def step_times(self):
+    def step_times(self) -> StepTimes:
         """Physics and laser seconds since the last reset (for the benchmark)."""
         return self._sim.times
 
