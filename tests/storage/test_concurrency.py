@@ -121,7 +121,7 @@ def test_a_slow_writer_never_lets_the_tail_skip_its_rows(pool, monkeypatch):
 
     slow_episode, fast_episode = start(pool), start(pool)
     inside, release = threading.Event(), threading.Event()
-    real_now = pool_module._now
+    real_now = pool_module.now
 
     def held_now():
         if threading.current_thread().name == "slow":
@@ -129,7 +129,7 @@ def test_a_slow_writer_never_lets_the_tail_skip_its_rows(pool, monkeypatch):
             release.wait(10)
         return real_now()
 
-    monkeypatch.setattr(pool_module, "_now", held_now)
+    monkeypatch.setattr(pool_module, "now", held_now)
     slow = threading.Thread(
         target=pool.append_steps, args=(slow_episode, *make_steps(BATCH).values()), name="slow"
     )

@@ -1,0 +1,104 @@
+"""What every part of the pool shares: the tables, the configuration, the clock, the engine
+and its writer, and the set of known worlds."""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from sqlalchemy import Connection, select
+from sqlalchemy.exc import SQLAlchemyError
+
+from app.storage import migrate, validation
+from app.storage.engine import EngineConfig, Writer, make_engine
+from app.storage.models import (
+    CheckpointRow,
+    EpisodeRow,
+    MetricRow,
+    PlayerRow,
+    RunRow,
+    TransitionRow,
+)
+from app.storage.records import PoolError
+
+PLAYERS = PlayerRow.__table__
+EPISODES = EpisodeRow.__table__
+TRANSITIONS = TransitionRow.__table__
+RUNS = RunRow.__table__
+CHECKPOINTS = CheckpointRow.__table__
+METRICS = MetricRow.__table__
+
+
+@dataclass(frozen=True)
+class PoolConfig:
+    engine: EngineConfig = EngineConfig()
+    token_bytes: int = 32
+    """Entropy of a player's secret token."""
+    last_seen_resolution_s: float = 60.0
+    """``player_by_token`` writes last_seen at most this often, so a look-up is usually a read."""
+    default_chunk_size: int = 50_000
+
+
+def now() -> dt.datetime:
+    return dt.datetime.now(dt.UTC)
+
+
+def utc(value: dt.datetime | None) -> dt.datetime | None:
+    """SQLite hands back naive datetimes; everything stored is UTC."""
+    if value is None or value.tzinfo is not None:
+        return value
+    return value.replace(tzinfo=dt.UTC)
+
+
+def iso(value: dt.datetime | None) -> str | None:
+    value = utc(value)
+    return None if value is None else value.isoformat()
+
+
+def max_len(column) -> int:
+    return column.type.length
+
+
+def require(conn: Connection, table, row_id: int, field: str) -> None:
+    found = conn.execute(select(table.c.id).where(table.c.id == row_id)).scalar_one_or_none()
+    if found is None:
+        raise PoolError(f"{field} {row_id!r} does not exist")
+
+
+class PoolBase:
+    """The engine, its writer and the world names; the API is in ``pool.Pool``."""
+
+    def __init__(
+        self, url: str, worlds: Iterable[str] | None = None, config: PoolConfig | None = None
+    ) -> None:
+        self.url = url
+        self.config = config or PoolConfig()
+        self.engine = make_engine(url, self.config.engine)
+        self._writer = Writer(self.engine, self.config.engine)
+        self._worlds = None if worlds is None else frozenset(worlds)
+
+    def upgrade(self) -> str:
+        """Migrate the schema to the newest revision (Alembic); returns that revision."""
+        return migrate.upgrade(self.engine)
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    def ping(self) -> bool:
+        try:
+            with self.engine.connect() as conn:
+                conn.execute(select(1))
+        except SQLAlchemyError:
+            return False
+        return True
+
+    def known_worlds(self) -> frozenset[str]:
+        if self._worlds is None:
+            from app.game.worlds import list_worlds
+
+            self._worlds = frozenset(list_worlds())
+        return self._worlds
+
+    def _world(self, world: object) -> str:
+        return validation.choice("world", world, self.known_worlds())

@@ -1,0 +1,161 @@
+"""Training runs as the dashboard and the server's supervisor see them: status and
+heartbeat, metric series, checkpoints."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from sqlalchemy import insert, select, update
+
+from app.storage import validation
+from app.storage.base import CHECKPOINTS, METRICS, RUNS, PoolBase, iso, max_len, now, require, utc
+from app.storage.models import RUN_STATUSES
+from app.storage.records import PoolError
+
+
+class RunRecords(PoolBase):
+    def create_run(self, world: str, preset: str, config: dict) -> int:
+        stamp = now()
+        values = {
+            "world": self._world(world),
+            "preset": validation.text("preset", preset, max_len=max_len(RUNS.c.preset)),
+            "config": validation.json_object("config", config, optional=False),
+            "status": "starting",
+            "step": 0,
+            "created_at": stamp,
+            "heartbeat_at": stamp,
+        }
+        with self._writer.begin() as conn:
+            return conn.execute(insert(RUNS).values(**values)).inserted_primary_key[0]
+
+    def heartbeat(
+        self,
+        run_id: int,
+        status: str | None = None,
+        *,
+        step: int | None = None,
+        message: str | None = None,
+        pid: int | None = None,
+    ) -> None:
+        """Say a run is alive (and optionally its status, step, message, pid).
+
+        A message longer than the column is cut (with an ellipsis) rather than refused: it is
+        often an exception text, and losing the heartbeat over its length would be worse.
+        """
+        values: dict = {"heartbeat_at": now()}
+        if status is not None:
+            values["status"] = validation.choice("status", status, RUN_STATUSES)
+        if step is not None:
+            values["step"] = validation.integer("step", step)
+        if pid is not None:
+            values["pid"] = validation.integer("pid", pid, minimum=1)
+        if message is not None:
+            limit = max_len(RUNS.c.message)
+            text = str(message)
+            values["message"] = text if len(text) <= limit else text[: limit - 1] + "…"
+        with self._writer.begin() as conn:
+            require(conn, RUNS, run_id, "run_id")
+            conn.execute(update(RUNS).where(RUNS.c.id == run_id).values(**values))
+
+    def get_run(self, run_id: int) -> dict | None:
+        runs = self._runs(RUNS.c.id == run_id)
+        return runs[0] if runs else None
+
+    def list_runs(self) -> list[dict]:
+        """All runs, newest first."""
+        return self._runs(None)
+
+    def _runs(self, where) -> list[dict]:
+        query = select(RUNS).order_by(RUNS.c.id.desc())
+        if where is not None:
+            query = query.where(where)
+        stamp = now()
+        with self.engine.connect() as conn:
+            rows = conn.execute(query).mappings().all()
+        return [
+            {
+                **{k: row[k] for k in ("id", "world", "preset", "config", "status", "step")},
+                "message": row["message"],
+                "pid": row["pid"],
+                "created_at": iso(row["created_at"]),
+                "heartbeat_at": iso(row["heartbeat_at"]),
+                "heartbeat_age_s": (stamp - utc(row["heartbeat_at"])).total_seconds(),
+            }
+            for row in rows
+        ]
+
+    def add_metrics(self, run_id: int, step: int, values: dict[str, float]) -> None:
+        """Record named scalars of a run at ``step`` (each finite; names up to 64 chars)."""
+        step = validation.integer("step", step)
+        if not isinstance(values, dict):
+            raise PoolError(f"values must be a dict of name -> number, got {type(values).__name__}")
+        rows = [
+            {
+                "run_id": run_id,
+                "step": step,
+                "name": validation.text("metric name", name, max_len=max_len(METRICS.c.name)),
+                "value": validation.finite(f"metric {name!r}", value),
+            }
+            for name, value in values.items()
+        ]
+        with self._writer.begin() as conn:
+            require(conn, RUNS, run_id, "run_id")
+            if rows:
+                conn.execute(insert(METRICS), rows)
+
+    def metrics(
+        self, run_id: int, names: Iterable[str] | None = None, after_step: int = -1
+    ) -> dict[str, list[tuple[int, float]]]:
+        """A run's metric series with step above ``after_step``, each in step order."""
+        query = (
+            select(METRICS.c.name, METRICS.c.step, METRICS.c.value)
+            .where(METRICS.c.run_id == run_id, METRICS.c.step > after_step)
+            .order_by(METRICS.c.name, METRICS.c.step, METRICS.c.id)
+        )
+        if names is not None:
+            query = query.where(METRICS.c.name.in_(list(names)))
+        series: dict[str, list[tuple[int, float]]] = {}
+        with self.engine.connect() as conn:
+            for name, step, value in conn.execute(query):
+                series.setdefault(name, []).append((int(step), float(value)))
+        return series
+
+    def add_checkpoint(
+        self, run_id: int, step: int, path: str, eval_results: dict | None = None
+    ) -> int:
+        values = {
+            "run_id": run_id,
+            "step": validation.integer("step", step),
+            "path": validation.text("path", str(path), max_len=max_len(CHECKPOINTS.c.path)),
+            "eval_results": validation.json_object("eval_results", eval_results),
+            "created_at": now(),
+        }
+        with self._writer.begin() as conn:
+            require(conn, RUNS, run_id, "run_id")
+            return conn.execute(insert(CHECKPOINTS).values(**values)).inserted_primary_key[0]
+
+    def checkpoints(self, run_id: int) -> list[dict]:
+        """A run's checkpoints in step order."""
+        return self._checkpoints(CHECKPOINTS.c.run_id == run_id, newest_first=False)
+
+    def latest_checkpoint(self, world: str | None = None) -> dict | None:
+        """The newest checkpoint of any run (of ``world``, when given)."""
+        where = None if world is None else RUNS.c.world == self._world(world)
+        found = self._checkpoints(where, newest_first=True, limit=1)
+        return found[0] if found else None
+
+    def _checkpoints(self, where, *, newest_first: bool, limit: int | None = None) -> list[dict]:
+        order = (
+            (CHECKPOINTS.c.id.desc(),) if newest_first else (CHECKPOINTS.c.step, CHECKPOINTS.c.id)
+        )
+        query = (
+            select(CHECKPOINTS, RUNS.c.world, RUNS.c.preset)
+            .join(RUNS, RUNS.c.id == CHECKPOINTS.c.run_id)
+            .order_by(*order)
+            .limit(limit)
+        )
+        if where is not None:
+            query = query.where(where)
+        with self.engine.connect() as conn:
+            rows = conn.execute(query).mappings().all()
+        return [{**row, "created_at": iso(row["created_at"])} for row in rows]

@@ -1,0 +1,174 @@
+"""Read-only views for the dashboard and the leaderboard: counts, recent episodes, rankings,
+a player's record."""
+
+from __future__ import annotations
+
+from sqlalchemy import case, func, select
+
+from app.storage import validation
+from app.storage.base import EPISODES, PLAYERS, PoolBase, iso
+from app.storage.models import SOURCES
+from app.storage.records import LeaderboardRow, PoolError
+
+RANKED_OUTCOMES = ("arrived", "collided", "timeout")
+"""Outcomes that count on the leaderboard; an aborted episode is not a finished game."""
+
+
+class StatsQueries(PoolBase):
+    def counts_by_source(self, world: str | None = None) -> dict[str, int]:
+        """Stored transitions per source (every source present, zeros included)."""
+        return self._per_source(func.sum(EPISODES.c.steps), world)
+
+    def episode_counts(self, world: str | None = None) -> dict[str, int]:
+        """Episodes per source, open ones included."""
+        return self._per_source(func.count(), world)
+
+    def _per_source(self, aggregate, world: str | None) -> dict[str, int]:
+        query = select(EPISODES.c.source, aggregate).group_by(EPISODES.c.source)
+        if world is not None:
+            query = query.where(EPISODES.c.world == self._world(world))
+        counts = dict.fromkeys(SOURCES, 0)
+        with self.engine.connect() as conn:
+            for source, value in conn.execute(query):
+                counts[source] = int(value or 0)
+        return counts
+
+    def get_episode(self, episode_id: int) -> dict | None:
+        """One episode's record (as in ``recent_episodes``), or None when unknown."""
+        found = self._episodes(EPISODES.c.id == episode_id, 1)
+        return found[0] if found else None
+
+    def recent_episodes(self, limit: int = 20) -> list[dict]:
+        limit = validation.integer("limit", limit, minimum=1)
+        return self._episodes(None, limit)
+
+    def player_history(self, player_id: int, limit: int = 50) -> list[dict]:
+        """A player's episodes, newest first."""
+        limit = validation.integer("limit", limit, minimum=1)
+        return self._episodes(EPISODES.c.player_id == player_id, limit)
+
+    def _episodes(self, where, limit: int) -> list[dict]:
+        query = (
+            select(EPISODES, PLAYERS.c.name.label("player_name"))
+            .outerjoin(PLAYERS, PLAYERS.c.id == EPISODES.c.player_id)
+            .order_by(EPISODES.c.id.desc())
+            .limit(limit)
+        )
+        if where is not None:
+            query = query.where(where)
+        with self.engine.connect() as conn:
+            return [_episode_dict(row) for row in conn.execute(query).mappings()]
+
+    def leaderboard(self, world: str, limit: int = 50) -> list[LeaderboardRow]:
+        """Best return per player in ``world`` (human episodes; fewer steps wins a tie)."""
+        world = self._world(world)
+        limit = validation.integer("limit", limit, minimum=1)
+        mine = EPISODES.c.player_id
+        best_first = (
+            EPISODES.c.total_return.desc(),
+            EPISODES.c.steps.asc(),
+            EPISODES.c.id.asc(),
+        )
+        ranked = (
+            select(
+                EPISODES.c.id,
+                mine.label("player_id"),
+                EPISODES.c.total_return,
+                EPISODES.c.steps,
+                func.row_number().over(partition_by=mine, order_by=best_first).label("nth"),
+                func.count().over(partition_by=mine).label("episodes"),
+                func.sum(case((EPISODES.c.outcome == "arrived", 1), else_=0))
+                .over(partition_by=mine)
+                .label("goals"),
+            )
+            .where(
+                EPISODES.c.source == "human",
+                EPISODES.c.world == world,
+                EPISODES.c.outcome.in_(RANKED_OUTCOMES),
+                mine.is_not(None),
+            )
+            .subquery()
+        )
+        query = (
+            select(ranked, PLAYERS.c.name)
+            .join(PLAYERS, PLAYERS.c.id == ranked.c.player_id)
+            .where(ranked.c.nth == 1)
+            .order_by(ranked.c.total_return.desc(), ranked.c.steps.asc(), ranked.c.id.asc())
+            .limit(limit)
+        )
+        with self.engine.connect() as conn:
+            rows = conn.execute(query).all()
+        return [
+            LeaderboardRow(
+                rank=rank,
+                player_id=row.player_id,
+                name=row.name,
+                best_return=float(row.total_return),
+                steps=int(row.steps),
+                goals=int(row.goals),
+                episodes=int(row.episodes),
+            )
+            for rank, row in enumerate(rows, start=1)
+        ]
+
+    def player_stats(self, player_id: int) -> dict:
+        """A player's totals overall and per world (finished episodes; aborted ones apart)."""
+        player = self.get_player(player_id)
+        if player is None:
+            raise PoolError(f"player_id {player_id} does not exist")
+        finished = EPISODES.c.outcome.in_(RANKED_OUTCOMES)
+        query = (
+            select(
+                EPISODES.c.world,
+                func.count().label("episodes"),
+                func.sum(case((EPISODES.c.outcome == "arrived", 1), else_=0)).label("goals"),
+                func.sum(case((EPISODES.c.outcome == "aborted", 1), else_=0)).label("aborted"),
+                func.sum(EPISODES.c.steps).label("steps"),
+                func.max(case((finished, EPISODES.c.total_return))).label("best_return"),
+            )
+            .where(EPISODES.c.player_id == player_id, EPISODES.c.outcome.is_not(None))
+            .group_by(EPISODES.c.world)
+        )
+        with self.engine.connect() as conn:
+            rows = conn.execute(query).all()
+        worlds = {
+            row.world: {
+                "episodes": int(row.episodes - row.aborted),
+                "aborted": int(row.aborted),
+                "goals": int(row.goals),
+                "steps": int(row.steps or 0),
+                "best_return": None if row.best_return is None else float(row.best_return),
+            }
+            for row in rows
+        }
+        return {
+            "player_id": player.id,
+            "name": player.name,
+            "created_at": iso(player.created_at),
+            "last_seen_at": iso(player.last_seen_at),
+            "episodes": sum(w["episodes"] for w in worlds.values()),
+            "aborted": sum(w["aborted"] for w in worlds.values()),
+            "goals": sum(w["goals"] for w in worlds.values()),
+            "steps": sum(w["steps"] for w in worlds.values()),
+            "worlds": worlds,
+        }
+
+
+def _episode_dict(row) -> dict:
+    return {
+        "id": row["id"],
+        "source": row["source"],
+        "world": row["world"],
+        "seed": row["seed"],
+        "player_id": row["player_id"],
+        "player_name": row["player_name"],
+        "run_id": row["run_id"],
+        "outcome": row["outcome"],
+        "return": float(row["total_return"]),
+        "steps": int(row["steps"]),
+        "sim_version": row["sim_version"],
+        "layout_version": row["layout_version"],
+        "meta": row["meta"],
+        "started_at": iso(row["started_at"]),
+        "ended_at": iso(row["ended_at"]),
+    }
