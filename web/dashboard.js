@@ -6,15 +6,19 @@ const DASH = {
   refreshMs: 3000,
   tokenKey: "navcoach-operator-token",
   colors: { A: "#1f6fd0", B: "#e0771b" },
-  // One chart per entry: which metrics it shows and whether the trailing window applies.
+  // One chart per entry: the learner's metric names it shows, and whether the page's trailing
+  // window applies (reward_mean already is the learner's 4000-step moving mean, as in the paper).
   charts: [
-    { title: "Mean step reward", metrics: ["reward"], windowed: true },
-    { title: "Mean Q", metrics: ["q"], windowed: true },
+    { title: "Mean step reward (4000-step moving mean)", metrics: ["reward_mean"], windowed: false },
+    { title: "Mean Q (trailing window)", metrics: ["q_mean"], windowed: true },
     { title: "Critic loss", metrics: ["critic_loss"], windowed: false },
     { title: "Actor loss", metrics: ["actor_loss"], windowed: false },
-    { title: "Share of demonstrations in sampled batches", metrics: ["demo_share"], windowed: false },
+    { title: "Share of demonstrations in sampled batches", metrics: ["demo_fraction"], windowed: false },
     { title: "Evaluation per checkpoint: arrivals / collisions",
       metrics: ["eval_arrivals", "eval_collisions"], windowed: false },
+    { title: "Episode return (self-play)", metrics: ["episode_return"], windowed: false },
+    { title: "Throughput: env steps/s, updates/s", metrics: ["env_steps_per_s", "updates_per_s"],
+      windowed: false },
   ],
 };
 

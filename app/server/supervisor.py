@@ -54,6 +54,8 @@ class SupervisorConfig:
     """How much of a dead learner's log goes into the failure reason."""
     max_steps: int = 10_000_000
     """Largest step budget a request may ask for."""
+    learner_args: tuple[str, ...] = ()
+    """Extra arguments for every learner this server starts, e.g. ("--set", "hidden=64")."""
 
 
 @dataclass(frozen=True)
@@ -81,8 +83,12 @@ class RunRequest:
             raise RunRequestError(f"demo_sources {bad} are unknown; use any of {DEMO_SOURCES}")
 
 
-def learner_command(run_id: int, request: RunRequest, settings: Settings) -> list[str]:
-    """The same command an operator would type, so a supervised run is an ordinary run."""
+def learner_command(
+    run_id: int, request: RunRequest, settings: Settings, extra: tuple[str, ...] = ()
+) -> list[str]:
+    """The same command an operator would type, so a supervised run is an ordinary run. The
+    database URL travels in the environment, not here: a command line is visible to every
+    user of the host, and the URL may hold a password."""
     cmd = [
         sys.executable, "-m", "app.cli", "learn",
         "--world", request.world,
@@ -90,11 +96,10 @@ def learner_command(run_id: int, request: RunRequest, settings: Settings) -> lis
         "--steps", str(request.steps),
         "--seed", str(request.seed),
         "--run-id", str(run_id),
-        "--database-url", settings.database_url,
     ]  # fmt: skip
     if request.demo_sources is not None:
         cmd += ["--demo-sources", ",".join(request.demo_sources)]
-    return cmd
+    return cmd + list(extra)
 
 
 def describe_exit(returncode: int) -> str:
@@ -154,7 +159,7 @@ class Supervisor:
         settings: Settings,
         config: SupervisorConfig | None = None,
         worlds: Callable[[], list[str]] | None = None,
-        command: Callable[[int, RunRequest, Settings], list[str]] | None = None,
+        command: Callable[[int, RunRequest, Settings, tuple[str, ...]], list[str]] | None = None,
     ) -> None:
         self.pool = pool
         self.settings = settings
@@ -184,7 +189,7 @@ class Supervisor:
         try:
             with log_path.open("ab") as out:
                 proc = subprocess.Popen(
-                    self.command(run_id, request, self.settings),
+                    self.command(run_id, request, self.settings, self.config.learner_args),
                     stdout=out,
                     stderr=subprocess.STDOUT,
                     stdin=subprocess.DEVNULL,

@@ -9,6 +9,7 @@ import os
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -119,3 +120,18 @@ def screenshot(page, name: str) -> Path:
     path = ARTIFACTS / name
     page.screenshot(path=str(path), full_page=True)
     return path
+
+
+QUICK_LEARNER = (
+    "--episode-steps", "100",
+    "--set", "hidden=32", "--set", "batch_size=64", "--set", "learning_starts=100",
+    "--set", "heartbeat_s=0.3", "--set", "checkpoint_every=200", "--set", "eval_every=200",
+    "--set", "eval_missions=2",
+)  # fmt: skip
+"""Learner arguments for runs that finish in seconds yet produce every metric and checkpoint."""
+
+
+def quick_learners(app) -> None:
+    """Make the app's supervisor start real learners with QUICK_LEARNER settings."""
+    supervisor = app.state.supervisor
+    supervisor.config = replace(supervisor.config, learner_args=QUICK_LEARNER)

@@ -34,7 +34,7 @@ SETTINGS = settings_for(DATA, f"sqlite:///{DATA / 'pool.db'}")
 schema = schemathesis.openapi.from_asgi("/openapi.json", create_app(SETTINGS))
 
 
-def exit_at_once(run_id, request, app_settings):
+def exit_at_once(run_id, request, app_settings, extra=()):
     return [sys.executable, "-c", "pass"]
 
 

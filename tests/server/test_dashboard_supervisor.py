@@ -44,7 +44,7 @@ TIMEOUT_S = 30
 
 
 def stand_in(mode: str):
-    def command(run_id, request, settings):
+    def command(run_id, request, settings, extra=()):
         return [sys.executable, "-c", STAND_IN, "learn", settings.database_url, str(run_id), mode]
 
     return command
