@@ -19,7 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("app.learner.evaluate", "run seeded random missions with a trained actor"),
     "export": ("app.learner.export", "export an actor as TorchScript and ONNX with a model card"),
     "bench": ("app.bench", "run benchmarks and write docs/benchmarks.md"),
-    "experiment": ("app.experiment", "reproduce the paper: ddpg against ddpgfd"),
+    "experiment": ("app.experiment.cli", "reproduce the paper: ddpg against ddpgfd"),
 }
 
 

@@ -1,0 +1,106 @@
+"""``navcoach experiment --world cluttered|corridor --seeds K --steps N [--quick|--full]``.
+
+From an empty pool of its own (``--data-dir``), it records scripted demonstrations through the
+game websocket, trains ``ddpg`` and ``ddpgfd`` on the same seeds and budget, and writes
+``docs/results/<world>.md`` with the figures. Stop it with Ctrl-C; the same command resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import shlex
+import sys
+from pathlib import Path
+
+MODES = {
+    # (seeds, steps, eval_every): quick fits about 30 minutes per world on 2 cores.
+    "quick": (3, 25_000, 2_500),
+    "full": (5, 80_000, 5_000),
+}
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--world", required=True, help="world to run in (cluttered or corridor)")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--quick", dest="mode", action="store_const", const="quick")
+    mode.add_argument("--full", dest="mode", action="store_const", const="full")
+    parser.set_defaults(mode="quick")
+    parser.add_argument("--seeds", type=int, default=None, help="seeds per method (mode default)")
+    parser.add_argument("--steps", type=int, default=None, help="env steps per run (mode default)")
+    parser.add_argument("--eval-every", type=int, default=None, help="steps between evaluations")
+    parser.add_argument("--demos", type=int, default=1000, help="scripted demonstration steps")
+    parser.add_argument("--jobs", type=int, default=None, help="learners at once (default: cores)")
+    parser.add_argument(
+        "--data-dir", type=Path, default=None, help="default: data/experiment-<world>"
+    )
+    parser.add_argument("--out", type=Path, default=Path("docs/results"), help="results folder")
+    parser.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="learner config override for every run (for ablations; changes the experiment tag)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--report-only", action="store_true", help="rewrite the results from what is in the pool"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.bench import machine_summary
+    from app.experiment import runner
+    from app.experiment.figures import write_figures
+    from app.experiment.report import ReportConfig, summarize
+    from app.experiment.results_md import render
+    from app.game.worlds import list_worlds
+    from app.storage.pool import Pool
+
+    if args.world not in list_worlds():
+        raise ValueError(f"--world must be one of {list_worlds()}, got {args.world!r}")
+    seeds, steps, eval_every = MODES[args.mode]
+    defaults = runner.ExperimentConfig(world=args.world, seeds=1, steps=1, data_dir=Path("."))
+    config = runner.ExperimentConfig(
+        world=args.world,
+        seeds=args.seeds or seeds,
+        steps=args.steps or steps,
+        eval_every=args.eval_every or eval_every,
+        demo_transitions=args.demos,
+        jobs=args.jobs or defaults.jobs,
+        data_dir=(args.data_dir or Path("data") / f"experiment-{args.world}").resolve(),
+        learner_overrides=tuple(args.overrides),
+    )
+    for name in ("seeds", "steps", "eval_every", "demo_transitions", "jobs"):
+        if getattr(config, name) < 1:
+            raise ValueError(f"{name} must be at least 1, got {getattr(config, name)}")
+    config.data_dir.mkdir(parents=True, exist_ok=True)
+    pool = Pool.from_url(config.database_url)
+    try:
+        pool.upgrade()
+        demos = pool.counts_by_source(config.world).get(runner.DEMO_SOURCE, 0)
+        jobs = runner.find_or_create_runs(config, pool)
+        if not args.report_only:
+            demos = runner.record_demonstrations(config, pool)
+            runner.train_all(config, pool, jobs)
+        records = runner.collect(pool, jobs)
+    finally:
+        pool.close()
+    report = ReportConfig()
+    summary = summarize(records, report)
+    figures = write_figures(config.world, summary, records, args.out)
+    text = render(
+        world=config.world,
+        mode=args.mode
+        if not (args.seeds or args.steps or args.overrides)
+        else f"{args.mode} (custom)",
+        command="navcoach " + shlex.join(sys.argv[1:]),
+        machine=f"{machine_summary()}; {config.jobs} learners at once",
+        measured=dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        demos=demos,
+        summary=summary,
+        runs=records,
+        figures=figures,
+        report=report,
+    )
+    out = args.out / f"{config.world}.md"
+    out.write_text(text)
+    print(text)
+    print(f"wrote {out}", file=sys.stderr)
+    return 0

@@ -1,0 +1,74 @@
+"""The experiment's figures as PNG, after the paper's figures 6 and 7 (reward and Q against
+steps, mean over seeds with their spread) plus evaluation collisions against steps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from app.experiment.report import METHODS, RunRecord, Summary  # noqa: E402
+
+COLORS = {"ddpg": "tab:blue", "ddpgfd": "tab:red"}
+LABELS = {"ddpg": "DDPG (uniform replay, no demos)", "ddpgfd": "DDPG + PER + demos"}
+
+
+def write_figures(world: str, summary: Summary, runs: list[RunRecord], out: Path) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [
+        _curve(world, summary, "reward", "mean step reward (4000-step window)", out),
+        _curve(world, summary, "q", "mean Q", out),
+        _collisions(world, runs, out),
+    ]
+    return paths
+
+
+def _curve(world: str, summary: Summary, key: str, ylabel: str, out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for m in METHODS:
+        b = summary.bands[m][key]
+        ax.plot(b.steps, b.mean, color=COLORS[m], label=LABELS[m])
+        ax.fill_between(b.steps, b.low, b.high, color=COLORS[m], alpha=0.2, linewidth=0)
+    if key == "reward" and summary.threshold is not None:
+        ax.axhline(
+            summary.threshold, color="grey", ls="--", lw=1, label="ddpg plateau (reach level)"
+        )
+    ax.set(xlabel="environment steps", ylabel=ylabel, title=f"{world}: {ylabel}")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    path = out / f"{world}_{key}.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _collisions(world: str, runs: list[RunRecord], out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for m in METHODS:
+        for i, run in enumerate(r for r in runs if r.preset == m):
+            evals = sorted(run.evals, key=lambda e: e["step"])
+            ax.plot(
+                [e["step"] for e in evals],
+                [e["collisions"] for e in evals],
+                marker="o",
+                ms=3,
+                color=COLORS[m],
+                alpha=0.7,
+                label=LABELS[m] if i == 0 else None,
+            )
+    ax.set(
+        xlabel="environment steps",
+        ylabel="collisions in the mission set",
+        title=f"{world}: evaluation collisions (one line per seed)",
+    )
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    path = out / f"{world}_collisions.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

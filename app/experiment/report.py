@@ -1,0 +1,135 @@
+"""Turns the runs of one experiment into the paper's comparison: curves, figures, a table.
+
+Input is plain data read from the pool (metric series and checkpoint evaluations per run), so
+the analysis is testable without training anything. The definitions, stated once here and
+repeated in every results file:
+
+- *plateau*: ddpg's final reward level, the mean over seeds of its windowed step reward,
+  averaged over the last ``plateau_fraction`` of the training steps.
+- *steps to reach*: the first step at which a method's seed-mean curve comes within
+  ``reach_tolerance`` of that plateau, the tolerance being a share of the span of ddpg's
+  curve (min to max), so the rule works for negative rewards too.
+- *collision-free*: the first evaluation in which no mission of the set collided.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+METHODS = ("ddpg", "ddpgfd")
+
+
+@dataclass
+class RunRecord:
+    """One training run of the experiment, as the report needs it."""
+
+    preset: str
+    seed: int
+    run_id: int
+    reward: list[tuple[int, float]]
+    """(env step, mean step reward over the window)"""
+    q: list[tuple[int, float]]
+    evals: list[dict] = field(default_factory=list)
+    """One dict per checkpoint evaluation: step, wall_s, missions, arrivals, collisions,
+    timeouts, mean_time_to_goal_s, smoothness."""
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    plateau_fraction: float = 0.2
+    reach_tolerance: float = 0.05
+    grid_points: int = 200
+
+
+@dataclass
+class Band:
+    steps: np.ndarray
+    mean: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+
+def band(series: list[list[tuple[int, float]]], grid: np.ndarray) -> Band:
+    """Seed mean and spread (min..max over seeds) of step series on a common grid; a seed
+    contributes only where its series covers the grid point (no extrapolation)."""
+    stacked = np.full((len(series), len(grid)), np.nan)
+    for i, points in enumerate(series):
+        if not points:
+            continue
+        steps, values = np.asarray(points, dtype=float).T
+        inside = (grid >= steps[0]) & (grid <= steps[-1])
+        stacked[i, inside] = np.interp(grid[inside], steps, values)
+    with warnings.catch_warnings():  # grid points no seed covers stay NaN, quietly
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return Band(grid, np.nanmean(stacked, 0), np.nanmin(stacked, 0), np.nanmax(stacked, 0))
+
+
+def first_step_reaching(curve: Band, threshold: float) -> int | None:
+    hit = np.flatnonzero(np.nan_to_num(curve.mean, nan=-np.inf) >= threshold)
+    return int(curve.steps[hit[0]]) if hit.size else None
+
+
+def first_collision_free(evals: list[dict]) -> dict | None:
+    for ev in sorted(evals, key=lambda e: e["step"]):
+        if ev["missions"] > 0 and ev["collisions"] == 0:
+            return ev
+    return None
+
+
+@dataclass
+class Summary:
+    plateau: float | None
+    threshold: float | None
+    steps_to_reach: dict[str, int | None]
+    ratio: float | None
+    collision_free: dict[str, list[dict | None]]
+    """Per method, per seed: the first collision-free evaluation (or None)."""
+    final_eval: dict[str, list[dict | None]]
+    bands: dict[str, dict[str, Band]]
+
+
+def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> Summary:
+    last = max((p[0] for r in runs for p in r.reward), default=0)
+    grid = np.linspace(0, last, config.grid_points) if last else np.zeros(1)
+    bands = {
+        m: {
+            "reward": band([r.reward for r in runs if r.preset == m], grid),
+            "q": band([r.q for r in runs if r.preset == m], grid),
+        }
+        for m in METHODS
+    }
+    plateau = threshold = None
+    ddpg = bands["ddpg"]["reward"]
+    finite = np.isfinite(ddpg.mean)
+    if finite.any():
+        tail = ddpg.steps >= ddpg.steps[finite][-1] * (1 - config.plateau_fraction)
+        plateau = float(np.nanmean(ddpg.mean[tail & finite]))
+        span = float(np.nanmax(ddpg.mean) - np.nanmin(ddpg.mean))
+        threshold = plateau - config.reach_tolerance * span
+    steps_to_reach = {
+        m: None if threshold is None else first_step_reaching(bands[m]["reward"], threshold)
+        for m in METHODS
+    }
+    ratio = None
+    if steps_to_reach["ddpg"] and steps_to_reach["ddpgfd"] is not None:
+        ratio = steps_to_reach["ddpgfd"] / steps_to_reach["ddpg"]
+    by_method = {
+        m: sorted((r for r in runs if r.preset == m), key=lambda r: r.seed) for m in METHODS
+    }
+    return Summary(
+        plateau=plateau,
+        threshold=threshold,
+        steps_to_reach=steps_to_reach,
+        ratio=ratio,
+        collision_free={
+            m: [first_collision_free(r.evals) for r in rs] for m, rs in by_method.items()
+        },
+        final_eval={
+            m: [max(r.evals, key=lambda e: e["step"]) if r.evals else None for r in rs]
+            for m, rs in by_method.items()
+        },
+        bands=bands,
+    )

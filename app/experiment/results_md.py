@@ -1,0 +1,119 @@
+"""Writes ``docs/results/<world>.md``: the command, commit and machine, the definitions, the
+headline table against the targets, per-seed details, and the figures."""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+
+from app.experiment.report import METHODS, ReportConfig, RunRecord, Summary
+
+TARGET_RATIO = 0.2
+TARGET_STEPS = 25_000
+TARGET_WALL_S = 15 * 60
+
+
+def _fmt(value, digits: int = 1, unit: str = "") -> str:
+    if value is None:
+        return "not reached"
+    return f"{value:,.{digits}f}{unit}" if isinstance(value, float) else f"{value:,}{unit}"
+
+
+def render(
+    *,
+    world: str,
+    mode: str,
+    command: str,
+    machine: str,
+    measured: str,
+    demos: int,
+    summary: Summary,
+    runs: list[RunRecord],
+    figures: list[Path],
+    report: ReportConfig,
+) -> str:
+    seeds = sorted({r.seed for r in runs})
+    lines = [
+        f"# Results: {world}",
+        "",
+        f"Mode: **{mode}**. Command: `{command}`  ",
+        f"Machine: {machine}  ",
+        f"Measured: {measured}. Seeds: {len(seeds)} ({', '.join(map(str, seeds))}). "
+        f"Demonstrations: {demos} scripted steps recorded through the game websocket "
+        "(the stand-in for the paper's human players; labelled `scripted`).",
+        "",
+        "Definitions: *plateau* is ddpg's final reward level (seed mean of the 4000-step "
+        f"windowed step reward over the last {report.plateau_fraction:.0%} of training); a method "
+        f"*reaches* it at the first step its seed-mean curve is within {report.reach_tolerance:.0%} "
+        "of the span of ddpg's curve below the plateau; *collision-free* is the first evaluation "
+        "(20 seeded missions, laser noise off, deterministic actor) with no collision; wall-clock "
+        "counts from the run's creation, with the runs sharing the machine as listed above.",
+        "",
+        "## Headline",
+        "",
+        "| figure | ddpg | ddpgfd | target | met |",
+        "|---|---|---|---|---|",
+    ]
+    reach = summary.steps_to_reach
+    ratio_ok = summary.ratio is not None and summary.ratio <= TARGET_RATIO
+    lines.append(
+        f"| steps to reach ddpg's plateau ({_fmt(summary.threshold, 2)} per step) | "
+        f"{_fmt(reach['ddpg'])} | {_fmt(reach['ddpgfd'])} | ratio <= {TARGET_RATIO} "
+        f"(ratio: {_fmt(summary.ratio, 2)}) | {'yes' if ratio_ok else 'no'} |"
+    )
+    free = summary.collision_free
+
+    def median_of(method: str, key: str):
+        found = [e[key] for e in free[method] if e is not None]
+        if len(found) < len(free[method]) or not found:
+            return None
+        return statistics.median(found)
+
+    steps_fd, wall_fd = median_of("ddpgfd", "step"), median_of("ddpgfd", "wall_s")
+    free_ok = steps_fd is not None and steps_fd <= TARGET_STEPS and wall_fd <= TARGET_WALL_S
+    lines.append(
+        f"| first 20/20 collision-free evaluation, median step over seeds | "
+        f"{_fmt(median_of('ddpg', 'step'))} | {_fmt(steps_fd)} | <= {TARGET_STEPS:,} steps | "
+        f"{'yes' if steps_fd is not None and steps_fd <= TARGET_STEPS else 'no'} |"
+    )
+    lines.append(
+        f"| wall-clock to that evaluation, median | {_fmt(median_of('ddpg', 'wall_s'), 0, ' s')} | "
+        f"{_fmt(wall_fd, 0, ' s')} | <= {TARGET_WALL_S} s | {'yes' if free_ok else 'no'} |"
+    )
+    for key, label in (
+        ("smoothness", "smoothness at the last evaluation, mean abs dw (rad/s per step)"),
+        ("arrivals", "arrivals at the last evaluation, mean over seeds"),
+    ):
+        vals = {
+            m: [e[key] for e in summary.final_eval[m] if e is not None and e.get(key) is not None]
+            for m in METHODS
+        }
+        cells = [_fmt(statistics.mean(v), 3) if v else "n/a" for v in vals.values()]
+        lines.append(f"| {label} | {cells[0]} | {cells[1]} | | |")
+    lines += [
+        "",
+        "## Per seed",
+        "",
+        "| method | seed | run | first collision-free step | wall-clock | "
+        "last eval: arrivals / collisions / timeouts |",
+        "|---|---|---|---|---|---|",
+    ]
+    for m in METHODS:
+        for run, first, last in zip(
+            sorted((r for r in runs if r.preset == m), key=lambda r: r.seed),
+            free[m],
+            summary.final_eval[m],
+            strict=True,
+        ):
+            tail = (
+                "n/a"
+                if last is None
+                else f"{last['arrivals']} / {last['collisions']} / {last['timeouts']}"
+            )
+            lines.append(
+                f"| {m} | {run.seed} | {run.run_id} | {_fmt(first and first['step'])} | "
+                f"{_fmt(first and first['wall_s'], 0, ' s')} | {tail} |"
+            )
+    lines += ["", "## Figures", ""]
+    lines += [f"![{p.stem}]({p.name})" for p in figures]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,277 @@
+"""Runs the paper's comparison from an empty pool: record demonstrations through the game's
+websocket, train ``ddpg`` and ``ddpgfd`` on the same seeds, collect what the report needs.
+
+Everything the experiment produces lives in its own data directory (pool, checkpoints, server
+and learner logs), so it can be stopped with Ctrl-C and started again: recorded
+demonstrations are kept, finished runs are skipped, and unfinished runs resume from their
+last checkpoint through ``navcoach learn --run-id``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import datetime as dt
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from app.experiment.report import METHODS, RunRecord
+from app.storage.pool import Pool
+
+DEMO_SOURCE = "scripted"
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    world: str
+    seeds: int
+    steps: int
+    data_dir: Path
+    demo_transitions: int = 1000
+    """Scripted demonstration steps to record first (the paper: about 1000 human steps)."""
+    demo_clients: int = 4
+    """Scripted players recording at once (each is paced at 0.1 s a step by the server)."""
+    eval_every: int = 2500
+    eval_missions: int = 20
+    jobs: int = max(1, os.cpu_count() or 1)
+    """Learner processes at once (each uses one torch thread)."""
+    learner_overrides: tuple[str, ...] = ()
+    """Extra ``--set KEY=VALUE`` for every run (ablations)."""
+    status_every_s: float = 15.0
+
+    @property
+    def tag(self) -> str:
+        """Identifies this experiment's runs in the pool, so a restart finds them again."""
+        extra = ",".join(self.learner_overrides)
+        return f"{self.world}/steps={self.steps}/eval={self.eval_every}" + (
+            f"/{extra}" if extra else ""
+        )
+
+    @property
+    def database_url(self) -> str:
+        return f"sqlite:///{self.data_dir / 'navcoach.db'}"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _child_env(config: ExperimentConfig) -> dict[str, str]:
+    env = dict(os.environ)
+    env["NAVCOACH_DATA_DIR"] = str(config.data_dir)
+    env["NAVCOACH_DATABASE_URL"] = config.database_url
+    env.setdefault("NAVCOACH_OPERATOR_TOKEN", "experiment-" + os.urandom(8).hex())
+    return env
+
+
+def _log(message: str) -> None:
+    print(f"[{dt.datetime.now():%H:%M:%S}] {message}", file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def game_server(config: ExperimentConfig) -> Iterator[str]:
+    """A ``navcoach serve`` child on a free loopback port, for the scripted players."""
+    from app.server.game_client import http_json
+
+    port = _free_port()
+    log = open(config.data_dir / "server.log", "ab")  # noqa: SIM115 - lives as long as the child
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port)],
+        env=_child_env(config),
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError(f"the game server exited ({proc.returncode}); see server.log")
+            try:
+                http_json(url + "/api/health")
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the game server did not answer within 60 s") from None
+                time.sleep(0.3)
+        yield url
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        log.close()
+
+
+def record_demonstrations(config: ExperimentConfig, pool: Pool) -> int:
+    """Let scripted players drive through the game until the pool holds enough scripted
+    steps of this world; returns how many it holds."""
+    have = pool.counts_by_source(config.world).get(DEMO_SOURCE, 0)
+    if have >= config.demo_transitions:
+        _log(f"pool already holds {have} scripted steps of {config.world}: not recording")
+        return have
+    _log(f"recording {config.demo_transitions - have} scripted steps through the game websocket")
+    with game_server(config) as url:
+        asyncio.run(_play_until(config, pool, url))
+    # The server stores steps in batches; its shutdown flushed them.
+    return pool.counts_by_source(config.world).get(DEMO_SOURCE, 0)
+
+
+async def _play_until(config: ExperimentConfig, pool: Pool, url: str) -> None:
+    from app.game.demonstrator import ScriptedDemonstrator
+    from app.server.game_client import GameClient, create_player
+
+    def enough() -> bool:
+        return pool.counts_by_source(config.world).get(DEMO_SOURCE, 0) >= config.demo_transitions
+
+    async def player(index: int) -> None:
+        info = await asyncio.to_thread(create_player, url, f"scripted-{index}")
+        client = GameClient(url, info["token"], world=config.world, driver="scripted")
+        await client.connect()
+        try:
+            first = True
+            while not await asyncio.to_thread(enough):
+                if not first:
+                    await client.next_mission()
+                first = False
+                end = await client.play_episode(ScriptedDemonstrator())
+                _log(f"scripted player {index}: {end['outcome']} in {end['steps']} steps")
+        finally:
+            await client.close()
+
+    await asyncio.gather(*(player(i) for i in range(config.demo_clients)))
+
+
+@dataclass
+class Job:
+    preset: str
+    seed: int
+    run_id: int
+    proc: subprocess.Popen | None = None
+
+
+def find_or_create_runs(config: ExperimentConfig, pool: Pool) -> list[Job]:
+    """One run per (method, seed); runs of an earlier start of the same experiment are reused."""
+    from app.learner.learn_cmd import run_config
+
+    existing = {
+        (r["preset"], r["config"].get("seed")): r
+        for r in pool.list_runs()
+        if r["world"] == config.world and r["config"].get("experiment") == config.tag
+    }
+    jobs = []
+    for seed in range(config.seeds):
+        for preset in METHODS:
+            found = existing.get((preset, seed))
+            if found is None:
+                full = run_config(preset, list(_overrides(config)), config.steps, seed)
+                full["experiment"] = config.tag
+                run_id = pool.create_run(config.world, preset, full)
+            else:
+                run_id = found["id"]
+            jobs.append(Job(preset, seed, run_id))
+    return jobs
+
+
+def _overrides(config: ExperimentConfig) -> Iterator[str]:
+    yield f"eval_every={config.eval_every}"
+    yield f"checkpoint_every={config.eval_every}"
+    yield f"eval_missions={config.eval_missions}"
+    yield "torch_threads=1"
+    yield from config.learner_overrides
+
+
+def train_all(config: ExperimentConfig, pool: Pool, jobs: list[Job]) -> None:
+    """Run the unfinished jobs, ``config.jobs`` at a time, with a periodic status line.
+    Ctrl-C asks every learner to stop cleanly (checkpoint saved) and re-raises."""
+    todo = [j for j in jobs if pool.get_run(j.run_id)["status"] != "finished"]
+    running: list[Job] = []
+    failed: list[str] = []
+    last_status = 0.0
+    try:
+        while todo or running:
+            while todo and len(running) < config.jobs:
+                job = todo.pop(0)
+                job.proc = _start_learner(config, job)
+                running.append(job)
+                _log(f"started {job.preset} seed {job.seed} (run {job.run_id})")
+            for job in list(running):
+                code = job.proc.poll()
+                if code is None:
+                    continue
+                running.remove(job)
+                status = pool.get_run(job.run_id)["status"]
+                _log(f"{job.preset} seed {job.seed} (run {job.run_id}) ended: {status}")
+                if code != 0 or status != "finished":
+                    failed.append(f"run {job.run_id} ({job.preset} seed {job.seed}): {status}")
+            if time.monotonic() - last_status > config.status_every_s:
+                last_status = time.monotonic()
+                _log(" | ".join(_status(pool, j) for j in jobs))
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        _log("stopping learners (they save a checkpoint; run the same command to resume)")
+        for job in running:
+            job.proc.send_signal(signal.SIGTERM)
+        for job in running:
+            job.proc.wait()
+        raise
+    if failed:
+        raise RuntimeError("some runs did not finish: " + "; ".join(failed))
+
+
+def _start_learner(config: ExperimentConfig, job: Job) -> subprocess.Popen:
+    argv = [
+        sys.executable, "-m", "app.cli", "learn", "--quiet",
+        "--world", config.world, "--preset", job.preset,
+        "--steps", str(config.steps), "--seed", str(job.seed),
+        "--run-id", str(job.run_id), "--database-url", config.database_url,
+        "--demo-sources", DEMO_SOURCE,
+    ]  # fmt: skip
+    for override in _overrides(config):
+        argv += ["--set", override]
+    log = open(config.data_dir / f"learn-run-{job.run_id}.log", "ab")  # noqa: SIM115
+    env = _child_env(config)
+    env["OMP_NUM_THREADS"] = "1"
+    return subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
+
+
+def _status(pool: Pool, job: Job) -> str:
+    run = pool.get_run(job.run_id)
+    return f"{job.preset}/s{job.seed} {run['step']} {run['status']}"
+
+
+def collect(pool: Pool, jobs: list[Job]) -> list[RunRecord]:
+    """The report's input, read back from the pool."""
+    records = []
+    for job in jobs:
+        run = pool.get_run(job.run_id)
+        started = dt.datetime.fromisoformat(run["created_at"])
+        series = pool.metrics(job.run_id, ["reward_mean", "q_mean"])
+        evals = []
+        for ck in pool.checkpoints(job.run_id):
+            res = ck["eval_results"]
+            if not res:
+                continue
+            wall = (dt.datetime.fromisoformat(ck["created_at"]) - started).total_seconds()
+            evals.append({**res, "step": ck["step"], "wall_s": wall})
+        records.append(
+            RunRecord(
+                preset=job.preset,
+                seed=job.seed,
+                run_id=job.run_id,
+                reward=series.get("reward_mean", []),
+                q=series.get("q_mean", []),
+                evals=evals,
+            )
+        )
+    return records

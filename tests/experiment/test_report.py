@@ -1,0 +1,92 @@
+"""The experiment's analysis on constructed curves, where the right answer is known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.experiment.figures import write_figures
+from app.experiment.report import RunRecord, band, first_collision_free, summarize
+from app.experiment.results_md import render
+
+
+def ramp(reach_at: int, level: float, last: int = 20_000, start: float = -5.0):
+    """A reward curve rising linearly from ``start`` to ``level`` at ``reach_at``, then flat."""
+    steps = np.arange(0, last + 1, 500)
+    values = np.where(steps >= reach_at, level, start + (level - start) * steps / reach_at)
+    return [(int(s), float(v)) for s, v in zip(steps, values, strict=True)]
+
+
+def evals(collision_free_from: int, last: int = 20_000):
+    return [
+        {
+            "step": s,
+            "wall_s": s / 50.0,
+            "missions": 20,
+            "arrivals": 20 if s >= collision_free_from else 10,
+            "collisions": 0 if s >= collision_free_from else 5,
+            "timeouts": 0 if s >= collision_free_from else 5,
+            "smoothness": 0.1,
+        }
+        for s in range(2500, last + 1, 2500)
+    ]
+
+
+def runs():
+    out = []
+    for seed in range(3):
+        out.append(
+            RunRecord("ddpg", seed, seed, ramp(15_000, 5.0), ramp(15_000, 20.0), evals(20_000))
+        )
+        out.append(
+            RunRecord("ddpgfd", seed, 10 + seed, ramp(3_000, 6.0), ramp(3_000, 25.0), evals(5_000))
+        )
+    return out
+
+
+def test_band_mean_and_spread_do_not_extrapolate():
+    grid = np.array([0.0, 5.0, 10.0, 20.0])
+    b = band([[(0, 0.0), (10, 10.0)], [(0, 2.0), (20, 22.0)]], grid)
+    assert b.mean[:3] == pytest.approx([1.0, 6.0, 11.0])
+    assert b.mean[3] == pytest.approx(22.0)  # only the second seed covers step 20
+    assert b.low[1] == pytest.approx(5.0) and b.high[1] == pytest.approx(7.0)
+
+
+def test_plateau_reach_and_ratio():
+    s = summarize(runs())
+    assert s.plateau == pytest.approx(5.0)
+    # within 5% of the span (10) below the plateau: 4.5, reached by ddpg at ~14,300 steps
+    assert s.threshold == pytest.approx(4.5)
+    assert 13_500 <= s.steps_to_reach["ddpg"] <= 15_000
+    assert s.steps_to_reach["ddpgfd"] <= 3_000
+    assert s.ratio == pytest.approx(s.steps_to_reach["ddpgfd"] / s.steps_to_reach["ddpg"])
+
+
+def test_collision_free_is_the_first_clean_evaluation():
+    assert first_collision_free(evals(7_500))["step"] == 7_500
+    assert first_collision_free(evals(99_999)) is None
+
+
+def test_never_reaching_gives_none():
+    data = [
+        RunRecord("ddpg", 0, 1, ramp(10_000, 5.0), [], []),
+        RunRecord("ddpgfd", 0, 2, ramp(10_000, 1.0), [], []),
+    ]
+    s = summarize(data)
+    assert s.steps_to_reach["ddpgfd"] is None and s.ratio is None
+
+
+def test_results_page_and_figures(tmp_path):
+    data = runs()
+    s = summarize(data)
+    figures = write_figures("cluttered", s, data, tmp_path)
+    assert all(p.exists() and p.stat().st_size > 5_000 for p in figures)
+    from app.experiment.report import ReportConfig
+
+    text = render(
+        world="cluttered", mode="quick", command="navcoach experiment --world cluttered",
+        machine="test", measured="now", demos=1000, summary=s, runs=data, figures=figures,
+        report=ReportConfig(),
+    )  # fmt: skip
+    assert "| steps to reach ddpg's plateau" in text and "| yes |" in text
+    assert "cluttered_reward.png" in text
