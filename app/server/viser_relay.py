@@ -72,7 +72,7 @@ async def play_socket(websocket: WebSocket, session_id: str) -> None:
     except (OSError, websockets.exceptions.WebSocketException):
         pass
     finally:
-        with contextlib.suppress(RuntimeError):
+        with contextlib.suppress(RuntimeError, WebSocketDisconnect):
             await websocket.close()
 
 

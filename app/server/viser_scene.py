@@ -155,6 +155,7 @@ class ViserHub:
         self._lookup = lookup
         self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         self.server.gui.configure_theme(show_logo=False, show_share_button=False)
+        self.server.gui.main_panel.minimize()  # the game page has its own HUD
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
         self._views: dict[int, tuple[object, RobotView]] = {}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import pytest
 
 from app.game.config import EnvConfig
@@ -12,16 +14,23 @@ SHORT_EPISODE_STEPS = 25
 """Episodes in these tests time out after 2.5 s of play, so a whole one fits in a test."""
 
 
-def short_env(world: str):
+def short_env(world: str, max_steps: int = SHORT_EPISODE_STEPS):
     from app.game.env import NavEnv
 
-    return NavEnv(world, EnvConfig(max_steps=SHORT_EPISODE_STEPS))
+    return NavEnv(world, EnvConfig(max_steps=max_steps))
 
 
 @pytest.fixture
-def live(tmp_path, monkeypatch):
-    """(base_url, app) of a running server whose worlds end after SHORT_EPISODE_STEPS."""
-    monkeypatch.setattr("app.server.routes.game._make_env", short_env)
+def episode_steps() -> int:
+    """Override in a test module for longer episodes."""
+    return SHORT_EPISODE_STEPS
+
+
+@pytest.fixture
+def live(tmp_path, monkeypatch, episode_steps):
+    """(base_url, app) of a running server whose worlds end after ``episode_steps``."""
+    make = functools.partial(short_env, max_steps=episode_steps)
+    monkeypatch.setattr("app.server.routes.game._make_env", make)
     with running_server(tmp_path, max_players=3) as running:
         yield running
 
