@@ -15,10 +15,11 @@ const DASH = {
     { title: "Actor loss", metrics: ["actor_loss"], windowed: false },
     { title: "Share of demonstrations in sampled batches", metrics: ["demo_fraction"], windowed: false },
     { title: "Evaluation per checkpoint: arrivals / collisions",
-      metrics: ["eval_arrivals", "eval_collisions"], windowed: false },
-    { title: "Episode return (self-play)", metrics: ["episode_return"], windowed: false },
-    { title: "Throughput: env steps/s, updates/s", metrics: ["env_steps_per_s", "updates_per_s"],
+      metrics: ["eval_arrivals", "eval_collisions"], labels: ["arrivals", "collisions"],
       windowed: false },
+    { title: "Episode return (self-play)", metrics: ["episode_return"], windowed: false },
+    { title: "Throughput", metrics: ["env_steps_per_s", "updates_per_s"],
+      labels: ["env steps/s", "updates/s"], windowed: false },
   ],
 };
 
@@ -190,7 +191,7 @@ async function showPlots() {
       const name = run ? `run ${run.id} ${run.preset}` : `run ${selected[slot]}`;
       chart.metrics.forEach((metric, k) => {
         series.push({
-          label: chart.metrics.length > 1 ? `${name} ${metric.replace("eval_", "")}` : name,
+          label: chart.labels ? `${name} ${chart.labels[k]}` : name,
           color: DASH.colors[slot],
           dash: k === 0 ? [] : [6, 4],
           points: data[slot][metric] || [],

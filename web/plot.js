@@ -1,10 +1,12 @@
 // A small line-chart drawer for <canvas>, so the pages need no CDN and no build step.
 // drawChart(canvas, {title, series: [{label, color, points: [[x, y], ...]}]}) redraws the whole
-// chart; it records the number of drawn points in canvas.dataset.points (tests read it).
+// chart; it records the number of drawn points and the series labels in canvas.dataset
+// (points, series) for tests and tools that read the page.
 "use strict";
 
 const PLOT = {
-  margin: { left: 58, right: 12, top: 26, bottom: 30 },
+  margin: { left: 58, right: 12, top: 24, bottom: 30 },
+  legendLine: 14,
   ticks: 5,
   font: "12px sans-serif",
   axis: "#888",
@@ -37,6 +39,25 @@ function extent(series, index) {
   return [lo, hi];
 }
 
+// Legend entries left to right, wrapped onto new lines below the title.
+function layoutLegend(ctx, series, left, width) {
+  const places = [];
+  let x = left;
+  let y = PLOT.margin.top + PLOT.legendLine / 2;
+  for (const s of series) {
+    const label = `${s.label} (${s.points.length})`;
+    const w = ctx.measureText(label).width + 30;
+    if (x > left && x + w > left + width) {
+      x = left;
+      y += PLOT.legendLine;
+    }
+    places.push({ x, y, label });
+    x += w;
+  }
+  const lines = places.length ? (y - PLOT.margin.top) / PLOT.legendLine + 0.5 : 0;
+  return { places, height: lines * PLOT.legendLine + 4 };
+}
+
 function drawChart(canvas, chart) {
   const ratio = window.devicePixelRatio || 1;
   const width = canvas.clientWidth;
@@ -47,8 +68,9 @@ function drawChart(canvas, chart) {
   ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
   ctx.clearRect(0, 0, width, height);
   ctx.font = PLOT.font;
-  const m = PLOT.margin;
-  const plotW = width - m.left - m.right;
+  const plotW = width - PLOT.margin.left - PLOT.margin.right;
+  const legend = layoutLegend(ctx, chart.series, PLOT.margin.left, plotW);
+  const m = { ...PLOT.margin, top: PLOT.margin.top + legend.height };
   const plotH = height - m.top - m.bottom;
   const [x0, x1] = extent(chart.series, 0);
   const [y0, y1] = extent(chart.series, 1);
@@ -77,7 +99,6 @@ function drawChart(canvas, chart) {
   ctx.strokeRect(m.left, m.top, plotW, plotH);
 
   let drawn = 0;
-  let legendX = m.left + plotW;
   chart.series.forEach((s, i) => {
     ctx.strokeStyle = s.color;
     ctx.fillStyle = s.color;
@@ -94,10 +115,9 @@ function drawChart(canvas, chart) {
     }
     ctx.setLineDash([]);
     drawn += s.points.length;
-    const label = `${s.label} (${s.points.length})`;
-    legendX -= ctx.measureText(label).width + 24;
-    ctx.fillRect(legendX, 8, 14, 3);
-    ctx.fillText(label, legendX + 18, 14);
+    const at = legend.places[i];
+    ctx.fillRect(at.x, at.y - 4, 14, 3);
+    ctx.fillText(at.label, at.x + 18, at.y);
   });
   if (drawn === 0) {
     ctx.fillStyle = PLOT.axis;
@@ -106,4 +126,5 @@ function drawChart(canvas, chart) {
     ctx.textAlign = "left";
   }
   canvas.dataset.points = String(drawn);
+  canvas.dataset.series = chart.series.map((s) => s.label).join("|");
 }
