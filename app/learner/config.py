@@ -39,8 +39,10 @@ class LearnerConfig:
     """Gradient steps per environment step (released code: one every 5 steps)."""
     learning_starts: int = 1000
     """Transitions the buffer must hold before the first gradient step."""
-    torch_threads: int = 0
-    """Intra-op threads for torch; 0 leaves torch's default."""
+    torch_threads: int = 1
+    """Intra-op threads for torch; 0 leaves torch's default. One, because the learner shares
+    the cores with its own simulation and the server: on a busy 2-core machine two threads
+    made an update up to 7x slower (waiting on each other), not faster."""
 
     # replay
     buffer_size: int = 1_000_000

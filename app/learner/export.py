@@ -47,8 +47,11 @@ def export_actor(source: Path, target: Path, fmt: str) -> None:
     actor, card = policy.actor, policy.card
     target = Path(target)
     if fmt == "torchscript":
-        scripted = torch.jit.script(actor)
-        torch.jit.save(scripted, str(target), _extra_files={CARD_FILE: _card_json(card)})
+        with warnings.catch_warnings():
+            # TorchScript is what the issue asks for; torch 2.13 flags it in favour of export
+            warnings.simplefilter("ignore", DeprecationWarning)
+            scripted = torch.jit.script(actor)
+            torch.jit.save(scripted, str(target), _extra_files={CARD_FILE: _card_json(card)})
     elif fmt == "onnx":
         example = torch.zeros(1, card["layout"]["obs_dim"])
         with warnings.catch_warnings():

@@ -5,7 +5,7 @@
     navcoach learn ... --set hidden=64 --set batch_size=128
 
 Started again with the same ``--run-id`` after a crash or a kill, it resumes (see
-``app.learner.agent_log``). SIGTERM stops it cleanly: pending steps are written, a checkpoint
+``app.learner.trainer``). SIGTERM stops it cleanly: pending steps are written, a checkpoint
 is saved and the run is marked ``stopped``.
 """
 
@@ -75,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from app.game.config import EnvConfig
+    from app.learner.checkpoint import run_dir
     from app.learner.trainer import Trainer
     from app.settings import Settings
     from app.storage.pool import Pool
@@ -114,13 +115,15 @@ def run(args: argparse.Namespace) -> int:
             demo_sources=demo_sources,
             progress=not args.quiet,
         )
-        (trainer.log.path.parent / "config.json").write_text(json.dumps(full, indent=2) + "\n")
+        run_root = run_dir(root, run_id)
+        run_root.mkdir(parents=True, exist_ok=True)
+        (run_root / "config.json").write_text(json.dumps(full, indent=2) + "\n")
 
         def request_stop(signum, _frame) -> None:
             trainer.stop_requested = True
 
         signal.signal(signal.SIGTERM, request_stop)
-        pool.heartbeat(run_id, "running", step=0, message="learner starting", pid=os.getpid())
+        pool.heartbeat(run_id, "running", message="learner starting", pid=os.getpid())
         try:
             status = trainer.run()
         except KeyboardInterrupt:

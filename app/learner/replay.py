@@ -162,8 +162,9 @@ class ReplayBuffer:
         """Grow the demo region by ``n`` slots and return them, keeping the agent steps there.
 
         Before the ring has wrapped, the agent steps in those slots (the oldest ones) move to
-        the free end of the ring, so nothing is lost while there is room; once the ring is
-        full, the steps in those slots are evicted, as any agent step would be.
+        the free end of the ring, so nothing is lost while there is room (the price: those few
+        steps are overwritten a little later than strict FIFO order would have it); once the
+        ring is full, the steps in those slots are evicted, as any agent step would be.
         """
         if self.n_demo + n > self.capacity:
             raise ReplayError(

@@ -4,7 +4,16 @@ gradient steps at ``updates_per_step``, heartbeats, metrics, checkpoints and eva
 Everything goes through the storage API: self-play steps are written to the pool as source
 ``agent`` (with this run's id), demonstrations are read from it by watermark while training
 runs, so steps that players record during a run join the buffer within ``pool_poll_s``.
-Resuming after a kill follows the rule in :mod:`app.learner.agent_log`.
+
+Resume rule (no transition lost or counted twice): the pool is the record of experience. A
+self-play step counts once it is in the pool (steps are written in blocks of ``flush_steps``
+and at every episode end and checkpoint). A learner started again for the same run loads
+all of this run's ``agent`` transitions and the demonstrations from the pool into its buffer,
+continues its step counter from the number of its own transitions there, closes the episode
+that was open as ``aborted`` (its stored steps stay valid transitions), and takes networks,
+optimisers, noise and random states from its newest checkpoint. Steps made after the last
+write and before the kill were never stored and are not counted; gradient steps made after
+the last checkpoint are redone from the checkpoint's networks.
 """
 
 from __future__ import annotations
@@ -25,8 +34,7 @@ from app.game.config import EnvConfig
 from app.game.env import NavEnv
 from app.game.layout import LAYOUT_VERSION
 from app.learner import checkpoint as ckpt
-from app.learner.agent_log import AgentLog, match_blocks
-from app.learner.config import LearnerConfig
+from app.learner.config import LearnerConfig, LearnerConfigError
 from app.learner.ddpg import DDPGAgent, UpdateStats
 from app.learner.evaluate import evaluate
 from app.learner.noise import ExplorationNoise
@@ -44,8 +52,9 @@ def episode_seed(run_seed: int, episode_index: int) -> int:
 
 @dataclass
 class _Episode:
-    pool_id: int
+    seed: int
     obs: np.ndarray
+    pool_id: int | None = None  # created with its first stored block: never an empty one
     rows: list[tuple] = field(default_factory=list)  # steps not yet written to the pool
     total: float = 0.0
 
@@ -111,7 +120,6 @@ class Trainer:
             config.buffer_size, alpha=config.per_alpha, eps_demo=config.per_eps_demo, seed=seed
         )
         self.noise = ExplorationNoise(config, seed=seed)
-        self.log = AgentLog(ckpt.run_dir(self.checkpoint_root, run_id))
         self.env: NavEnv | None = None
         self.env_steps = 0
         self.episodes = 0
@@ -125,33 +133,38 @@ class Trainer:
     # -- set-up and resume ------------------------------------------------------------------
 
     def resume(self) -> str:
-        """Restore nets from the newest checkpoint and the buffer from the pool."""
-        log_state = self.log.read()
-        for episode_id in log_state.episodes:
-            if episode_id not in log_state.ended:
-                self._end_in_pool(episode_id, "aborted")
-        self.episodes = len(log_state.episodes)
-
-        def take(batch, rows: np.ndarray) -> None:
+        """Restore the buffer from the pool and the networks from the newest checkpoint."""
+        episode_ids: set[int] = set()
+        for batch in self.pool.read_transitions(0, sources=[AGENT_SOURCE], run_id=self.run_id):
             self.buffer.add(
-                batch.obs[rows],
-                batch.actions[rows],
-                batch.rewards[rows],
-                batch.next_obs[rows],
-                batch.terminated[rows],
-                np.zeros(rows.size, dtype=bool),
+                batch.obs,
+                batch.actions,
+                batch.rewards,
+                batch.next_obs,
+                batch.terminated,
+                np.zeros(len(batch), dtype=bool),
             )
-            self.rewards.extend(batch.rewards[rows].tolist())
-            self.env_steps += rows.size
-
-        if log_state.blocks:
-            chunks = self.pool.read_transitions(0, sources=[AGENT_SOURCE], world=self.world)
-            match_blocks(chunks, log_state.blocks, take)
+            self.rewards.extend(batch.rewards.tolist())
+            self.env_steps += len(batch)
+            episode_ids.update(batch.episode_ids.tolist())
+        self.episodes = len(episode_ids)
+        if episode_ids:
+            last = self.pool.get_episode(max(episode_ids))
+            if last is not None and last["outcome"] is None:
+                self._end_in_pool(last["id"], "aborted")
         latest = ckpt.latest_checkpoint(self.checkpoint_root, self.run_id)
         if latest is None:
-            how = "fresh start" if not log_state.blocks else "no checkpoint: fresh networks"
+            how = "fresh networks" if self.env_steps else "fresh start"
         else:
             state = ckpt.load_state(latest)
+            changed = sorted(
+                k for k, v in self.config.to_dict().items() if state["config"].get(k) != v
+            )
+            if changed:
+                raise LearnerConfigError(
+                    f"run {self.run_id} was trained with other values of {', '.join(changed)}; "
+                    f"resume it with the configuration stored in {latest}"
+                )
             self.agent.load_state_dict(state["agent"])
             self.noise.load_state_dict(state["noise"])
             self.buffer.rng.bit_generator.state = state["buffer_rng"]
@@ -172,7 +185,6 @@ class Trainer:
         # already closed (e.g. by the server's clean-up of open episodes) is fine
         with contextlib.suppress(PoolError):
             self.pool.end_episode(episode_id, outcome)
-        self.log.ended(episode_id)
 
     def _tail_demos(self) -> None:
         if not self.demo_sources:
@@ -195,29 +207,27 @@ class Trainer:
     def _start_episode(self) -> None:
         seed = episode_seed(self.seed, self.episodes)
         obs, _ = self.env.reset(seed=seed)
-        pool_id = self.pool.start_episode(
-            AGENT_SOURCE,
-            self.world,
-            seed,
-            run_id=self.run_id,
-            sim_version=SIM_VERSION,
-            layout_version=LAYOUT_VERSION,
-            meta={"preset": self.preset},
-        )
-        self.log.started(pool_id)
         self.episodes += 1
         self.noise.reset()
-        self.episode = _Episode(pool_id, obs)
+        self.episode = _Episode(seed, obs)
 
     def _flush(self) -> None:
+        """Write the episode's pending steps to the pool (opening its pool episode first)."""
         ep = self.episode
         if ep is None or not ep.rows:
             return
-        obs, actions, rewards, next_obs, term, trunc = (
-            np.asarray(c) for c in zip(*ep.rows, strict=True)
-        )
-        self.log.block(ep.pool_id, obs, actions, rewards)
-        self.pool.append_steps(ep.pool_id, obs, actions, rewards, next_obs, term, trunc)
+        if ep.pool_id is None:
+            ep.pool_id = self.pool.start_episode(
+                AGENT_SOURCE,
+                self.world,
+                ep.seed,
+                run_id=self.run_id,
+                sim_version=SIM_VERSION,
+                layout_version=LAYOUT_VERSION,
+                meta={"preset": self.preset},
+            )
+        columns = (np.asarray(c) for c in zip(*ep.rows, strict=True))
+        self.pool.append_steps(ep.pool_id, *columns)
         ep.rows.clear()
 
     def _env_step(self) -> float | None:
@@ -244,7 +254,6 @@ class Trainer:
         if terminated or truncated:
             self._flush()
             self.pool.end_episode(ep.pool_id, info["outcome"])
-            self.log.ended(ep.pool_id)
             self.episode = None
             return ep.total
         if len(ep.rows) >= self.config.flush_steps:
@@ -381,9 +390,10 @@ class Trainer:
             self._report(window, time.monotonic())
         finally:
             self.env.close()
-        if self.episode is not None:  # stopped mid-episode: its stored steps stay valid
+        if self.episode is not None and self.episode.pool_id is not None:
+            # stopped mid-episode: its stored steps stay valid transitions
             self._end_in_pool(self.episode.pool_id, "aborted")
-            self.episode = None
+        self.episode = None
         return "finished" if self.env_steps >= self.total_steps else "stopped"
 
     def _eval_due(self) -> bool:

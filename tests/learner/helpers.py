@@ -1,0 +1,57 @@
+"""Small real data for learner tests: scripted demonstrations stored in a real pool."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from app.game import SIM_VERSION
+from app.game.config import EnvConfig
+from app.game.demonstrator import ScriptedDemonstrator
+from app.game.env import NavEnv
+from app.game.layout import LAYOUT_VERSION
+from app.learner.config import preset_config
+
+SHORT_ENV = replace(EnvConfig(), max_steps=40)
+
+
+def tiny_config(preset: str = "ddpgfd", **overrides):
+    values = dict(
+        hidden=32,
+        batch_size=32,
+        buffer_size=5000,
+        learning_starts=32,
+        updates_per_step=0.5,
+        checkpoint_every=60,
+        eval_every=120,
+        eval_missions=1,
+        heartbeat_s=0.2,
+        pool_poll_s=0.1,
+        flush_steps=16,
+    )
+    return preset_config(preset, **{**values, **overrides})
+
+
+def store_scripted_episode(
+    pool, world: str = "cluttered", seed: int = 0, env_config: EnvConfig = SHORT_ENV
+) -> int:
+    """One scripted-demonstrator episode into the pool; returns its number of steps."""
+    env = NavEnv(world, env_config)
+    demo = ScriptedDemonstrator()
+    obs, _ = env.reset(seed=seed)
+    demo.reset()
+    steps = []
+    done = False
+    while not done:
+        action = demo.act(obs)
+        nxt, reward, term, trunc, info = env.step(action)
+        steps.append((obs, np.asarray(action, np.float32), reward, nxt, term, trunc))
+        obs, done = nxt, term or trunc
+    env.close()
+    episode = pool.start_episode(
+        "scripted", world, seed, sim_version=SIM_VERSION, layout_version=LAYOUT_VERSION
+    )
+    pool.append_steps(episode, *(np.asarray(c) for c in zip(*steps, strict=True)))
+    pool.end_episode(episode, info["outcome"])
+    return len(steps)

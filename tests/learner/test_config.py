@@ -1,0 +1,61 @@
+from __future__ import annotations
+
+import pytest
+
+from app.learner.config import (
+    PRESETS,
+    LearnerConfig,
+    LearnerConfigError,
+    parse_override,
+    preset_config,
+)
+
+
+def test_defaults_are_the_released_codes():
+    c = LearnerConfig()
+    assert (c.gamma, c.tau, c.batch_size, c.buffer_size, c.updates_per_step) == (
+        0.90,
+        0.01,
+        512,
+        1_000_000,
+        0.2,
+    )
+    assert (c.per_alpha, c.per_lambda, c.per_eps, c.per_eps_demo) == (0.3, 0.2, 0.2, 0.4)
+    assert (c.actor_lr, c.critic_lr, c.hidden) == (1e-4, 1e-4, 500)
+
+
+def test_presets_differ_only_in_configuration():
+    ddpg, ddpgfd = preset_config("ddpg"), preset_config("ddpgfd")
+    diff = {k for k, v in ddpg.to_dict().items() if ddpgfd.to_dict()[k] != v}
+    assert diff == {"per_alpha", "use_demos"}
+    assert ddpg.per_alpha == 0.0 and not ddpg.use_demos
+    assert set(PRESETS) == {"ddpg", "ddpgfd"}
+    assert preset_config("ddpgfd", hidden=32).hidden == 32
+
+
+def test_round_trip_and_validation_name_the_field():
+    c = preset_config("ddpgfd", hidden=64)
+    assert LearnerConfig.from_dict(c.to_dict()) == c
+    with pytest.raises(LearnerConfigError, match="'gamma'"):
+        LearnerConfig(gamma=1.5)
+    with pytest.raises(LearnerConfigError, match="'hidden'"):
+        LearnerConfig(hidden=0)
+    with pytest.raises(LearnerConfigError, match="'noise'"):
+        LearnerConfig(noise="uniform")
+    with pytest.raises(LearnerConfigError, match="unknown learner config field"):
+        LearnerConfig.from_dict({"lr": 1})
+    with pytest.raises(LearnerConfigError, match="'batch_size' must be int"):
+        LearnerConfig(batch_size=2.5)
+    with pytest.raises(LearnerConfigError, match="unknown preset"):
+        preset_config("td3")
+    assert issubclass(LearnerConfigError, ValueError)
+
+
+def test_command_line_overrides_are_typed():
+    assert parse_override("hidden=32") == ("hidden", 32)
+    assert parse_override("per-alpha=0.5") == ("per_alpha", 0.5)
+    assert parse_override("use_demos=false") == ("use_demos", False)
+    with pytest.raises(LearnerConfigError, match="not a valid int"):
+        parse_override("hidden=big")
+    with pytest.raises(LearnerConfigError, match="KEY=VALUE"):
+        parse_override("nonsense")

@@ -1,0 +1,153 @@
+"""The update: targets (terminated vs truncated), priorities term by term, soft updates."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from app.learner.config import LearnerConfig
+from app.learner.ddpg import DDPGAgent, priorities, soft_update, td_target
+from app.learner.networks import Actor, Critic
+from app.learner.replay import Batch, ReplayBuffer
+
+TINY = LearnerConfig(hidden=32, batch_size=16, learning_starts=16)
+
+
+def random_batch(n: int = 16, seed: int = 0, demo_every: int = 3) -> Batch:
+    g = torch.Generator().manual_seed(seed)
+    return Batch(
+        obs=torch.rand(n, 28, generator=g),
+        actions=torch.rand(n, 2, generator=g) * 2 - 1,
+        rewards=torch.randn(n, generator=g),
+        next_obs=torch.rand(n, 28, generator=g),
+        terminated=(torch.arange(n) % 4 == 0).float(),
+        weights=torch.rand(n, generator=g) * 0.5 + 0.5,
+        is_demo=torch.arange(n) % demo_every == 0,
+        indices=np.arange(n),
+    )
+
+
+def test_actor_outputs_match_the_action_range():
+    actor = Actor(32)
+    a = actor(torch.randn(500, 28) * 10)
+    assert a.shape == (500, 2)
+    assert torch.all((a[:, 0] >= 0) & (a[:, 0] <= 1))
+    assert torch.all((a[:, 1] >= -1) & (a[:, 1] <= 1))
+    assert actor.action_low.tolist() == [0.0, -1.0] and "action_high" in actor.state_dict()
+    assert Critic(32)(torch.rand(5, 28), torch.rand(5, 2)).shape == (5,)
+
+
+def test_target_stops_at_terminated_and_bootstraps_through_truncated():
+    """A time-limit transition (truncated, not terminated) must bootstrap; a real end not."""
+    buf = ReplayBuffer(4, alpha=0.0)
+    obs = np.zeros((2, 28), np.float32)
+    # the pool gives terminated and truncated apart; only terminated reaches the buffer
+    terminated = np.array([True, False])
+    truncated = np.array([False, True])
+    assert truncated[1] and not terminated[1]
+    buf.add(
+        obs,
+        np.zeros((2, 2), np.float32),
+        np.array([1.0, 1.0], np.float32),
+        obs,
+        terminated,
+        np.zeros(2, bool),
+    )
+    stored = buf.column("terminated")[:2, 0]
+    np.testing.assert_array_equal(stored, [1.0, 0.0])
+    y = td_target(
+        torch.tensor([1.0, 1.0]),
+        torch.tensor([10.0, 10.0]),
+        torch.from_numpy(stored.copy()),
+        gamma=0.9,
+    )
+    np.testing.assert_allclose(y.numpy(), [1.0, 1.0 + 0.9 * 10.0])
+
+
+def test_update_uses_the_targets_and_weights():
+    agent = DDPGAgent(TINY, seed=0)
+    batch = random_batch()
+    with torch.no_grad():
+        next_q = agent.critic_target(batch.next_obs, agent.actor_target(batch.next_obs))
+        y = batch.rewards + 0.9 * (1 - batch.terminated) * next_q
+        q = agent.critic(batch.obs, batch.actions)
+    stats = agent.update(batch)
+    expected = (batch.weights * (y - q) ** 2).mean()
+    assert stats.critic_loss.item() == pytest.approx(expected.item(), rel=1e-5)
+    assert stats.q_mean.item() == pytest.approx(q.mean().item(), rel=1e-5)
+    assert stats.demo_fraction.item() == pytest.approx(batch.is_demo.float().mean().item())
+
+
+def test_priority_terms_and_grad_a_from_the_shared_backward_pass():
+    cfg = LearnerConfig(hidden=32, per_lambda=0.2, per_eps=0.2, per_eps_demo=0.4)
+    agent = DDPGAgent(cfg, seed=1)
+    batch = random_batch(seed=2)
+    # reference, computed the plain way before the update changes the critic
+    with torch.no_grad():
+        next_q = agent.critic_target(batch.next_obs, agent.actor_target(batch.next_obs))
+        y = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
+    a = batch.actions.clone().requires_grad_(True)
+    q = agent.critic(batch.obs, a)
+    (grad_a,) = torch.autograd.grad(q.sum(), a)
+    delta = (y - q).detach()
+    expected = (
+        (delta**2 + 0.2 * (grad_a**2).sum(-1) + 0.2 + 0.4 * batch.is_demo.float()).double().numpy()
+    )
+    stats = agent.update(batch)
+    np.testing.assert_allclose(stats.priorities, expected, rtol=1e-4)
+    # eps_D lands on demonstrations only
+    same = priorities(delta, grad_a, torch.zeros(16, dtype=torch.bool), cfg)
+    diff = stats.priorities - same
+    np.testing.assert_allclose(diff[batch.is_demo.numpy()], 0.4, rtol=1e-3)
+    np.testing.assert_allclose(diff[~batch.is_demo.numpy()], 0.0, atol=1e-4)
+
+
+def test_grad_a_survives_a_zero_td_error():
+    """A sample whose TD error is exactly 0 still gets its |grad_a Q|^2 term."""
+    cfg = LearnerConfig(hidden=16, per_lambda=1.0, per_eps=1e-6, per_eps_demo=0.0, gamma=0.0)
+    agent = DDPGAgent(cfg, seed=3)
+    batch = random_batch(n=4, seed=4)
+    with torch.no_grad():
+        q = agent.critic(batch.obs, batch.actions)
+    batch = batch._replace(rewards=q.clone())  # gamma 0: target == Q, delta == 0
+    a = batch.actions.clone().requires_grad_(True)
+    (grad_a,) = torch.autograd.grad(agent.critic(batch.obs, a).sum(), a)
+    stats = agent.update(batch)
+    np.testing.assert_allclose(stats.priorities, (grad_a**2).sum(-1).numpy() + 1e-6, rtol=1e-3)
+
+
+def test_soft_update():
+    target = [torch.zeros(3), torch.ones(2)]
+    source = [torch.ones(3), torch.zeros(2)]
+    soft_update(target, source, 0.01)
+    np.testing.assert_allclose(target[0].numpy(), 0.01)
+    np.testing.assert_allclose(target[1].numpy(), 0.99)
+
+
+def test_update_moves_targets_by_tau_and_learns_a_fixed_batch():
+    agent = DDPGAgent(TINY.replace(tau=0.5, critic_lr=1e-3), seed=0)
+    before = [p.clone() for p in agent.critic_target.parameters()]
+    batch = random_batch()
+    first = agent.update(batch).critic_loss.item()
+    for b, p, t in zip(
+        before, agent.critic.parameters(), agent.critic_target.parameters(), strict=True
+    ):
+        np.testing.assert_allclose(
+            t.detach().numpy(), (0.5 * b + 0.5 * p).detach().numpy(), rtol=1e-5, atol=1e-6
+        )
+    for _ in range(150):
+        last = agent.update(batch).critic_loss.item()
+    assert last < first
+    assert not any(p.requires_grad for p in agent.critic_target.parameters())
+    assert all(p.requires_grad for p in agent.critic.parameters())
+
+
+def test_state_dict_round_trip():
+    a = DDPGAgent(TINY, seed=0)
+    a.update(random_batch())
+    b = DDPGAgent(TINY, seed=5)
+    b.load_state_dict(a.state_dict())
+    obs = np.random.default_rng(0).random(28, dtype=np.float32)
+    np.testing.assert_array_equal(a.act(obs), b.act(obs))
+    assert b.updates == 1

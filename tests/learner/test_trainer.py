@@ -1,0 +1,151 @@
+"""The training loop on the real world and a real pool (SQLite), with tiny networks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.learner.checkpoint import latest_checkpoint, load_state
+from app.learner.policy import load_policy
+from app.learner.trainer import Trainer
+from tests.learner.helpers import SHORT_ENV, store_scripted_episode, tiny_config
+
+METRICS = {
+    "reward_mean",
+    "q_mean",
+    "critic_loss",
+    "actor_loss",
+    "demo_fraction",
+    "env_steps_per_s",
+    "updates_per_s",
+    "episode_return",
+    "eval_arrivals",
+    "eval_collisions",
+    "eval_timeouts",
+}
+
+
+@pytest.fixture
+def sqlite_pool(tmp_path):
+    from app.storage.pool import Pool
+
+    pool = Pool.from_url(f"sqlite:///{tmp_path / 'pool.db'}")
+    pool.upgrade()
+    yield pool
+    pool.close()
+
+
+def own_transitions(pool, run_id):
+    return sum(len(b) for b in pool.read_transitions(0, sources=["agent"], run_id=run_id))
+
+
+@pytest.mark.slow
+def test_ddpgfd_run_learns_from_demos_and_records_everything(sqlite_pool, tmp_path):
+    pool = sqlite_pool
+    demos = store_scripted_episode(pool, seed=1) + store_scripted_episode(pool, seed=2)
+    config = tiny_config()
+    run_id = pool.create_run("cluttered", "ddpgfd", config.to_dict())
+    trainer = Trainer(
+        pool,
+        run_id,
+        "cluttered",
+        "ddpgfd",
+        config,
+        240,
+        seed=3,
+        checkpoint_root=tmp_path / "ckpt",
+        env_config=SHORT_ENV,
+        progress=False,
+    )
+    assert trainer.run() == "finished"
+    assert trainer.buffer.n_demo == demos
+    assert own_transitions(pool, run_id) == 240 == trainer.env_steps
+    episodes = [e for e in pool.recent_episodes(100) if e["run_id"] == run_id]
+    assert sum(e["steps"] for e in episodes) == 240
+    assert all(e["source"] == "agent" and e["outcome"] for e in episodes)
+    series = pool.metrics(run_id)
+    assert set(series) >= METRICS
+    assert 0 < np.mean([v for _, v in series["demo_fraction"]]) <= 1
+    ckpts = pool.checkpoints(run_id)
+    assert [c["step"] for c in ckpts] == [60, 120, 180, 240]
+    assert ckpts[1]["eval_results"]["missions"] == 1 and ckpts[0]["eval_results"] is None
+    policy = load_policy(ckpts[-1]["path"])
+    assert policy.card["steps"] == 240 and policy.card["preset"] == "ddpgfd"
+    state = load_state(latest_checkpoint(tmp_path / "ckpt", run_id))
+    assert state["config"] == config.to_dict() and state["env_steps"] == 240
+
+
+def test_demonstrations_recorded_during_a_run_join_the_buffer(sqlite_pool, tmp_path):
+    pool = sqlite_pool
+    first = store_scripted_episode(pool, seed=1)
+    run_id = pool.create_run("cluttered", "ddpgfd", {})
+    trainer = Trainer(
+        pool,
+        run_id,
+        "cluttered",
+        "ddpgfd",
+        tiny_config(),
+        10,
+        seed=0,
+        checkpoint_root=tmp_path,
+        env_config=SHORT_ENV,
+        progress=False,
+    )
+    trainer.resume()
+    assert trainer.buffer.n_demo == first
+    second = store_scripted_episode(pool, seed=2)
+    store_scripted_episode(pool, world="corridor", seed=3)  # other world: not ours
+    trainer._tail_demos()
+    assert trainer.buffer.n_demo == first + second
+
+
+def test_ddpg_preset_ignores_demonstrations(sqlite_pool, tmp_path):
+    pool = sqlite_pool
+    store_scripted_episode(pool, seed=1)
+    run_id = pool.create_run("cluttered", "ddpg", {})
+    trainer = Trainer(
+        pool,
+        run_id,
+        "cluttered",
+        "ddpg",
+        tiny_config("ddpg"),
+        10,
+        seed=0,
+        checkpoint_root=tmp_path,
+        env_config=SHORT_ENV,
+        progress=False,
+    )
+    trainer.resume()
+    assert trainer.buffer.n_demo == 0 and trainer.buffer.alpha == 0.0
+
+
+def test_resume_refuses_a_changed_configuration(sqlite_pool, tmp_path):
+    pool = sqlite_pool
+    run_id = pool.create_run("cluttered", "ddpg", {})
+    config = tiny_config("ddpg", checkpoint_every=20, eval_every=0)
+    Trainer(
+        pool,
+        run_id,
+        "cluttered",
+        "ddpg",
+        config,
+        20,
+        seed=0,
+        checkpoint_root=tmp_path,
+        env_config=SHORT_ENV,
+        progress=False,
+    ).run()
+    again = Trainer(
+        pool,
+        run_id,
+        "cluttered",
+        "ddpg",
+        config.replace(hidden=64),
+        40,
+        seed=0,
+        checkpoint_root=tmp_path,
+        env_config=SHORT_ENV,
+        progress=False,
+    )
+    with pytest.raises(ValueError, match="hidden"):
+        again.resume()
