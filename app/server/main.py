@@ -27,6 +27,7 @@ ROUTE_MODULES = [
     "app.server.routes.leaderboard",
     "app.server.routes.pool_stats",
     "app.server.routes.dashboard",
+    "app.server.routes.api_docs",
 ]
 
 
@@ -55,7 +56,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                     await module.shutdown(app)
             app.state.pool.close()
 
-    app = FastAPI(title="navcoach", version=__version__, lifespan=lifespan)
+    # /docs comes from routes.api_docs: FastAPI's own page loads Swagger UI from a CDN.
+    app = FastAPI(
+        title="navcoach", version=__version__, lifespan=lifespan, docs_url=None, redoc_url=None
+    )
     app.state.settings = settings
     errors.install(app)
     for module in modules:

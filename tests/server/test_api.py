@@ -219,3 +219,16 @@ def test_pages_and_assets(api):
         assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
     assert "drawChart" in api.get("/ui/plot.js").text
     assert api.get("/ui/secrets.txt").status_code == 404
+
+
+def test_openapi_docs_page_needs_no_cdn(api):
+    page = api.get("/docs")
+    assert page.status_code == 200 and "/openapi.json" in page.text
+    assert "http://" not in page.text and "https://" not in page.text
+    for asset in ("swagger-ui-bundle.js", "swagger-ui.css", "favicon.png"):
+        assert api.get(f"/docs-assets/{asset}").status_code == 200
+    assert api.get("/docs-assets/secret").status_code == 404
+    spec = api.get("/openapi.json").json()
+    assert {"/api/runs", "/api/models/latest", "/api/leaderboard/{world}"} <= set(spec["paths"])
+    start = spec["paths"]["/api/runs"]["post"]
+    assert start["security"] and "400" in start["responses"] and "422" not in start["responses"]

@@ -99,3 +99,29 @@ def test_dashboard_shows_live_overlaid_plots_of_two_runs(tmp_path):
         wait_for(lambda: run_status(page, 3) == "running", RUN_TIMEOUT_S, "run 3 to train")
         page.locator("#runs tbody tr[data-run-id='3'] button", has_text="stop").click()
         wait_for(lambda: run_status(page, 3) == "stopped", RUN_TIMEOUT_S, "run 3 to stop")
+
+
+def test_api_docs_render_offline(tmp_path):
+    """/docs draws every operation with every request off the server refused."""
+    with (
+        running_server(tmp_path / "server") as (base, app),
+        chromium_page(tmp_path / "profile", height=900) as page,
+    ):
+        outside: list[str] = []
+
+        def only_local(route) -> None:
+            if route.request.url.startswith(base):
+                route.continue_()
+            else:
+                outside.append(route.request.url)
+                route.abort()
+
+        page.route("**/*", only_local)
+        page.goto(f"{base}/docs")
+        page.locator(".opblock-summary-path", has_text="/api/runs/{run_id}/metrics").wait_for(
+            timeout=PAGE_TIMEOUT_MS
+        )
+        operations = sum(len(methods) for methods in app.openapi()["paths"].values())
+        assert page.locator(".opblock").count() == operations
+        assert outside == []
+        screenshot(page, "api-docs.png")
