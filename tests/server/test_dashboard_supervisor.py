@@ -201,3 +201,34 @@ def test_killed_learner_through_the_api_while_the_server_keeps_serving(tmp_path,
             TIMEOUT_S,
             "the second run to stop",
         )
+
+
+def test_a_restarted_server_adopts_live_learners_and_fails_dead_ones(tmp_path, sqlite_url):
+    settings = settings_for(tmp_path, sqlite_url)
+    start = {"world": "cluttered", "preset": "ddpg", "steps": 50}
+    with running_app(settings) as api:
+        api.app.state.supervisor.command = stand_in("hang")
+        live, dead = (
+            api.post("/api/runs", json=start, headers=OPERATOR).json()["id"] for _ in "ab"
+        )
+        for run_id in (live, dead):
+            wait_for(
+                lambda r=run_id: api.get(f"/api/runs/{r}").json()["status"] == "running",
+                TIMEOUT_S,
+                f"run {run_id} to run",
+            )
+        pids = {r: api.get(f"/api/runs/{r}").json()["pid"] for r in (live, dead)}
+    # the server is down; its learners are not (they run in their own session)
+    subprocess.run(["kill", "-KILL", str(pids[dead])], check=True)
+    with running_app(settings) as api:
+        gone = api.get(f"/api/runs/{dead}").json()
+        assert gone["status"] == "failed" and "gone when the server started" in gone["message"]
+        assert api.get(f"/api/runs/{live}").json()["status"] == "running"
+        assert api.app.state.supervisor.supervised() == [live]
+        assert api.post(f"/api/runs/{live}/stop", headers=OPERATOR).status_code == 200
+        stopped = wait_for(
+            lambda: (r := api.get(f"/api/runs/{live}").json())["status"] != "running" and r,
+            TIMEOUT_S,
+            "the adopted run to stop",
+        )
+        assert stopped["status"] == "stopped"
