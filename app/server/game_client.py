@@ -46,6 +46,61 @@ def ws_url(base_url: str, path: str) -> str:
     return ("wss" if scheme == "https" else "ws") + "://" + rest + path
 
 
+def camera_hello() -> bytes:
+    """The first message viser's browser client sends; viser binds a client only after it."""
+    import msgspec
+    from viser import _messages
+
+    message = _messages.ViewerCameraMessage(
+        wxyz=(1.0, 0.0, 0.0, 0.0),
+        position=(0.0, 0.0, 3.0),
+        fov=1.0,
+        near=0.01,
+        far=1000.0,
+        image_height=480,
+        image_width=640,
+        look_at=(0.0, 0.0, 0.0),
+        up_direction=(0.0, 0.0, 1.0),
+    )
+    return msgspec.msgpack.encode(message.as_serializable_dict())
+
+
+class ViewWatcher:
+    """Opens a session's 3-D view through the relay as the game page's iframe does and
+    drains what viser sends, counting bytes, so a scripted player costs the server what a
+    browser costs it."""
+
+    def __init__(self, base_url: str, view_path: str) -> None:
+        self._url = ws_url(base_url, view_path.rstrip("/"))
+        self.bytes = 0
+        self.frames = 0
+        self._socket: Any = None
+        self._task: asyncio.Task | None = None
+
+    async def open(self) -> None:
+        import viser
+
+        self._socket = await websockets.connect(
+            self._url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None
+        )
+        await self._socket.send(camera_hello())
+        self._task = asyncio.create_task(self._drain())
+
+    async def _drain(self) -> None:
+        try:
+            async for frame in self._socket:
+                self.frames += 1
+                self.bytes += len(frame)
+        except websockets.exceptions.ConnectionClosed:
+            pass
+
+    async def close(self) -> None:
+        if self._socket is not None:
+            await self._socket.close()
+        if self._task is not None:
+            await self._task
+
+
 @dataclass
 class StepRecord:
     """One acknowledged input: when it was sent, when it was due at the server, and when

@@ -1,0 +1,349 @@
+"""``navcoach bench serve``: N scripted players over real websockets against a real server.
+
+A server subprocess is started on a free loopback port (or ``--serve-url`` names a running
+one, then memory and CPU are not measured). One player plays alone first (the baseline), then
+N at once; both phases report the step rate each player achieved, the input-to-state latency,
+and the server's CPU and resident memory; then player N+1 is turned away (the server was
+started to hold N), and every step the clients saw is looked up in the database.
+
+Latency, per step: from the moment the server could apply the input (the later of the
+client sending it and the step falling due on the 0.1 s schedule) to the client holding the
+resulting state. The full round trip, which also contains the wait for the next 0.1 s slot
+(about one control step for a client that answers each state at once), is shown beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.error
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from app.server.game_client import (
+    GameClient,
+    GameRefused,
+    ViewWatcher,
+    create_player,
+    http_json,
+)
+
+TARGET_RATE = 10.0
+RATE_TOLERANCE = 0.95
+"""A player counts as served at full rate above 95 % of the 10 steps/s target."""
+TARGET_P95_MS = 50.0
+START_TIMEOUT_S = 60.0
+DRAIN_TIMEOUT_S = 30.0
+PROGRESS_EVERY_S = 5.0
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--serve-players", type=int, default=30, help="players at once")
+    parser.add_argument("--serve-seconds", type=float, default=20.0, help="seconds per phase")
+    parser.add_argument("--serve-url", default=None, help="use this running server instead")
+    parser.add_argument("--serve-world", default="cluttered", help="world the players play")
+
+
+@dataclass
+class ProcessSample:
+    cpu_s: float
+    rss_mb: float
+    at: float
+
+
+def sample(pid: int) -> ProcessSample:
+    stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    cpu = (int(stat[11]) + int(stat[12])) / CLK_TCK  # utime, stime
+    rss = next(
+        int(line.split()[1]) / 1024
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+        if line.startswith("VmRSS:")
+    )
+    return ProcessSample(cpu, rss, time.monotonic())
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+class ServerProcess:
+    """``navcoach serve`` in a child process with its own data directory and database."""
+
+    def __init__(self, max_players: int) -> None:
+        self._dir = tempfile.TemporaryDirectory(prefix="navcoach-bench-serve-")
+        self.database_url = f"sqlite:///{Path(self._dir.name) / 'navcoach.db'}"
+        port = free_port()
+        self.url = f"http://127.0.0.1:{port}"
+        env = dict(
+            os.environ,
+            NAVCOACH_DATA_DIR=self._dir.name,
+            NAVCOACH_DATABASE_URL=self.database_url,
+            NAVCOACH_MAX_PLAYERS=str(max_players),
+            NAVCOACH_OPERATOR_TOKEN="bench-operator-token",
+        )
+        command = [sys.executable, "-m", "app.cli", "serve", "--port", str(port)]
+        self.proc = subprocess.Popen(
+            [*command, "--log-level", "warning"],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"the server exited with {self.proc.returncode} at start-up")
+            try:
+                http_json(self.url + "/api/health")
+                return
+            except (urllib.error.URLError, ConnectionError, OSError):
+                time.sleep(0.2)
+        self.stop()
+        raise RuntimeError("the server did not answer /api/health in time")
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+        self._dir.cleanup()
+
+
+@dataclass
+class PhaseResult:
+    players: int
+    seconds: float
+    rates: list[float]
+    latency_ms: np.ndarray
+    round_trip_ms: np.ndarray
+    steps_seen: int
+    view_kb_s: float
+    """3-D view traffic per player (viser frames through the relay)."""
+    cpu_percent: float | None
+    rss_mb: float | None
+
+
+async def _player(client: GameClient, stop_at: float) -> int:
+    """Play missions until ``stop_at``; returns the number of steps acknowledged."""
+    from app.game.demonstrator import ScriptedDemonstrator
+
+    policy = ScriptedDemonstrator()
+    policy.reset()
+    obs = np.asarray(client.mission["obs"], dtype=np.float32)
+    steps = 0
+    while time.monotonic() < stop_at:
+        v, w = (float(x) for x in policy.act(obs))
+        state = await client.step(v, w)
+        steps += 1
+        obs = np.asarray(state["obs"], dtype=np.float32)
+        if state["outcome"] is not None:
+            await client.expect("episode_end")
+            await client.next_mission()
+            policy.reset()
+            obs = np.asarray(client.mission["obs"], dtype=np.float32)
+    return steps
+
+
+async def _phase(url: str, seats: list[Seat], seconds: float, pid: int | None):
+    clients = [seat.client for seat in seats]
+    for client in clients:
+        client.records.clear()
+    view_bytes = sum(seat.view.bytes for seat in seats)
+    before = sample(pid) if pid else None
+    started = time.monotonic()
+    stop_at = started + seconds
+    tasks = [asyncio.create_task(_player(c, stop_at)) for c in clients]
+    while not all(t.done() for t in tasks):
+        await asyncio.wait(tasks, timeout=PROGRESS_EVERY_S)
+        done = sum(len(c.records) for c in clients)
+        print(
+            f"  {len(clients)} players: {done} steps after {time.monotonic() - started:.0f} s",
+            file=sys.stderr,
+            flush=True,
+        )
+    steps = [t.result() for t in tasks]
+    elapsed = time.monotonic() - started
+    after = sample(pid) if pid else None
+    records = [r for c in clients for r in c.records]
+    return PhaseResult(
+        players=len(clients),
+        seconds=elapsed,
+        rates=[n / elapsed for n in steps],
+        latency_ms=np.array([(r.received - max(r.sent, r.due)) * 1000 for r in records]),
+        round_trip_ms=np.array([(r.received - r.sent) * 1000 for r in records]),
+        steps_seen=sum(steps),
+        view_kb_s=(sum(seat.view.bytes for seat in seats) - view_bytes)
+        / 1024
+        / elapsed
+        / len(seats),
+        cpu_percent=None
+        if not pid
+        else 100 * (after.cpu_s - before.cpu_s) / (after.at - before.at),
+        rss_mb=None if not pid else after.rss_mb,
+    )
+
+
+@dataclass
+class Seat:
+    """One bench player: its control connection and its 3-D view (as a browser has both)."""
+
+    client: GameClient
+    view: ViewWatcher
+
+    async def close(self) -> None:
+        await self.view.close()
+        await self.client.close()
+
+
+async def _join(url: str, n: int, world: str, tag: str) -> list[Seat]:
+    seats = []
+    for i in range(n):
+        player = await asyncio.to_thread(create_player, url, f"bench-{tag}-{i}")
+        client = GameClient(url, player["token"], world=world, driver="scripted")
+        await client.connect()
+        view = ViewWatcher(url, client.welcome["view"])
+        await view.open()
+        seats.append(Seat(client, view))
+    return seats
+
+
+async def _measure(args: argparse.Namespace, url: str, pid: int | None) -> dict:
+    n, seconds, world = args.serve_players, args.serve_seconds, args.serve_world
+    idle_rss = sample(pid).rss_mb if pid else None
+    print("serve bench: 1 player (baseline)", file=sys.stderr, flush=True)
+    solo = await _join(url, 1, world, "solo")
+    base = await _phase(url, solo, seconds, pid)
+    await solo[0].close()
+    print(f"serve bench: {n} players", file=sys.stderr, flush=True)
+    crowd = await _join(url, n, world, "crowd")
+    many = await _phase(url, crowd, seconds, pid)
+    refusal = "not tried (a foreign server's limit is unknown)"
+    if pid:
+        try:
+            extra = await _join(url, 1, world, "extra")
+            refusal = f"NOT refused: player {n + 1} got a seat"
+            await extra[0].close()
+        except GameRefused as exc:
+            refusal = f"player {n + 1} refused at once: `{exc}`"
+    for seat in crowd:
+        await seat.close()
+    return {"base": base, "many": many, "idle_rss": idle_rss, "refusal": refusal}
+
+
+def _stored_steps(database_url: str, expected: int) -> int:
+    """Transitions in the pool once the server has written everything it was given."""
+    from app.storage.pool import Pool
+
+    pool = Pool.from_url(database_url)
+    try:
+        deadline = time.monotonic() + DRAIN_TIMEOUT_S
+        stored = sum(pool.counts_by_source().values())
+        while stored < expected and time.monotonic() < deadline:
+            time.sleep(0.5)
+            stored = sum(pool.counts_by_source().values())
+        return stored
+    finally:
+        pool.close()
+
+
+def _pct(values: np.ndarray, q: float) -> float:
+    return float(np.percentile(values, q)) if len(values) else float("nan")
+
+
+def _rate_cell(phase: PhaseResult) -> str:
+    return f"{np.mean(phase.rates):.2f} (min {min(phase.rates):.2f})"
+
+
+def _lat_cell(values: np.ndarray) -> str:
+    return f"{_pct(values, 50):.1f} / {_pct(values, 95):.1f} / {_pct(values, 99):.1f}"
+
+
+def _report(results: dict, stored: int | None, n: int, max_players_note: str) -> str:
+    base, many = results["base"], results["many"]
+    ok = "yes" if min(many.rates) >= TARGET_RATE * RATE_TOLERANCE else "no"
+    p95_ok = "yes" if _pct(many.latency_ms, 95) < TARGET_P95_MS else "no"
+    rows = [
+        "| figure | 1 player (baseline) | " + f"{n} players | target | met |",
+        "|---|---|---|---|---|",
+        f"| steps/s per player, mean (min) | {_rate_cell(base)} | {_rate_cell(many)} "
+        f"| {TARGET_RATE:.0f} | {ok} |",
+        f"| input -> state latency p50 / p95 / p99 (ms) | {_lat_cell(base.latency_ms)} "
+        f"| {_lat_cell(many.latency_ms)} | p95 < {TARGET_P95_MS:.0f} | {p95_ok} |",
+        f"| round trip incl. the wait for the 0.1 s slot, p50 / p95 / p99 (ms) "
+        f"| {_lat_cell(base.round_trip_ms)} | {_lat_cell(many.round_trip_ms)} | - | - |",
+        f"| 3-D view traffic per player (KB/s) | {base.view_kb_s:.1f} | {many.view_kb_s:.1f} "
+        "| - | - |",
+    ]
+    if base.cpu_percent is not None:
+        idle = results["idle_rss"]
+        per_player_rss = (many.rss_mb - idle) / n
+        rows += [
+            f"| server CPU, % of one core (per player) | {base.cpu_percent:.0f} "
+            f"({base.cpu_percent:.1f}) | {many.cpu_percent:.0f} ({many.cpu_percent / n:.1f}) "
+            "| - | - |",
+            f"| server RSS, MB (per player above the idle {idle:.0f} MB) | {base.rss_mb:.0f} "
+            f"({base.rss_mb - idle:.0f}) | {many.rss_mb:.0f} ({per_player_rss:.0f}) | - | - |",
+        ]
+    seen = base.steps_seen + many.steps_seen
+    if stored is not None:
+        rows.append(
+            f"| steps stored / steps played | - | {stored} / {seen} | equal "
+            f"| {'yes' if stored == seen else 'no'} |"
+        )
+    rows.append(
+        f"| player {n + 1} | - | {results['refusal']} | refused clearly | "
+        f"{'yes' if 'refused at once' in results['refusal'] else 'no'} |"
+    )
+    notes = [
+        "",
+        f"Each phase ran {many.seconds:.0f} s; players are the scripted demonstrator joining as "
+        "`scripted` drivers through `/ws/control`, all clients in the bench process on the same "
+        "machine as the server (so they compete with it for the cores).",
+        "Latency is measured from the moment the server could apply an input (the later of its "
+        "sending and the step's 0.1 s slot) to the client holding the resulting state; the round "
+        "trip beside it adds the wait for the slot, which the 10 Hz control step imposes on a "
+        "client that answers each state at once.",
+        max_players_note,
+    ]
+    return "\n".join(rows + notes)
+
+
+def run_bench(args: argparse.Namespace) -> str:
+    n = 3 if args.quick else args.serve_players
+    args.serve_players = n
+    if args.quick:
+        args.serve_seconds = min(args.serve_seconds, 6.0)
+    if n < 1:
+        raise ValueError(f"--serve-players must be at least 1, got {n}")
+    server = None if args.serve_url else ServerProcess(max_players=n)
+    url = args.serve_url or server.url
+    try:
+        results = asyncio.run(_measure(args, url, server.proc.pid if server else None))
+        seen = results["base"].steps_seen + results["many"].steps_seen
+        stored = _stored_steps(server.database_url, seen) if server else None
+    finally:
+        if server is not None:
+            server.stop()
+    many = results["many"]
+    note = ""
+    if many.cpu_percent is not None:
+        cores = os.cpu_count() or 1
+        ceiling = int(cores * 100 / max(many.cpu_percent / n, 1e-6))
+        note = (
+            f"The server was started to hold {n} players (`NAVCOACH_MAX_PLAYERS`, default 40) "
+            f"and refused the next. At {many.cpu_percent / n:.1f} % of a core per player, "
+            f"{cores} idle cores would saturate near {ceiling} players; set "
+            "`NAVCOACH_MAX_PLAYERS` below that, leaving room for the learner if it runs here."
+        )
+    return _report(results, stored, n, note)
