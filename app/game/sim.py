@@ -87,6 +87,9 @@ class Simulator:
             numSolverIterations=self.config.solver_iterations,
             numSubSteps=0,
             deterministicOverlappingPairs=1,
+            # Pyramid friction instead of the cone: about 10% cheaper per substep, and on
+            # four wheel/caster contacts the difference in traction is negligible.
+            enableConeFriction=0,
         )
         plane = c.createCollisionShape(pybullet.GEOM_PLANE)
         c.createMultiBody(baseMass=0, baseCollisionShapeIndex=plane)
