@@ -20,16 +20,17 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from app.learner.config import PRESETS as LEARNER_PRESETS
 from app.server.errors import BadRequest
 from app.settings import ENV_PREFIX, Settings
+from app.storage.models import DEMO_SOURCES
 
 log = logging.getLogger(__name__)
 
-PRESETS = ("ddpg", "ddpgfd")
-DEMO_SOURCES = ("human", "scripted")
+PRESETS = tuple(sorted(LEARNER_PRESETS))
 ACTIVE = ("starting", "running")
 ENDED = ("finished", "stopped", "failed")
 
@@ -147,7 +148,7 @@ class _Child:
     proc: subprocess.Popen | None = None
     """None for a learner adopted after a server restart (not our child: watched by pid)."""
     stop_deadline: float | None = None
-    killed: bool = field(default=False)
+    killed: bool = False
 
 
 class Supervisor:
