@@ -15,6 +15,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import pybullet
 from tqdm import tqdm
@@ -30,6 +31,8 @@ TARGET_OVERHEAD = 0.30
 DEFAULT_STEPS = 5000
 QUICK_STEPS = 800
 FIRST_SEED = 0
+IDLE_SAMPLE_S = 0.5
+"""How long CPU idle time is sampled before choosing the core to pin to."""
 
 
 @dataclass
@@ -198,10 +201,28 @@ def report(results: dict[str, Figures], core: str) -> str:
 
 
 def _pin_to_one_core() -> str:
-    """Pin this process to one CPU so the figure is a one-core figure."""
+    """Pin this process to the idlest allowed CPU, so the figure is a one-core figure."""
     try:
-        cpu = min(os.sched_getaffinity(0))
+        allowed = sorted(os.sched_getaffinity(0))
+        first = _idle_ticks()
+        time.sleep(IDLE_SAMPLE_S)
+        then = _idle_ticks()
+        cpu = max(allowed, key=lambda c: then.get(c, 0) - first.get(c, 0))
         os.sched_setaffinity(0, {cpu})
     except (AttributeError, OSError):
         return "no core (pinning unsupported)"
-    return f"CPU {cpu}"
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    return f"CPU {cpu} (the idlest of {len(allowed)}; load average {load})"
+
+
+def _idle_ticks() -> dict[int, int]:
+    """Idle jiffies per CPU from /proc/stat (empty where it cannot be read)."""
+    ticks = {}
+    try:
+        for line in Path("/proc/stat").read_text().splitlines():
+            name, *fields = line.split()
+            if name.startswith("cpu") and name != "cpu":
+                ticks[int(name[3:])] = int(fields[3])
+    except (OSError, ValueError, IndexError):
+        return {}
+    return ticks
