@@ -4,6 +4,7 @@
 
 const DASH = {
   refreshMs: 3000,
+  staleAfterS: 30, // a running learner heartbeats every few seconds; say so when it goes quiet
   tokenKey: "navcoach-operator-token",
   colors: { A: "#1f6fd0", B: "#e0771b" },
   // One chart per entry: the learner's metric names it shows, and whether the page's trailing
@@ -138,14 +139,18 @@ function showRuns(runs) {
     const status = el("span", run.status, { class: `status-${run.status}` });
     const message = el("pre", run.message || "", { class: "message" });
     let stop = "";
-    if (run.status === "running" || run.status === "starting") {
+    if (active) {
       stop = el("button", "stop");
       stop.onclick = () => stopRun(run.id);
     }
     const steps = run.config && run.config.steps ? ` / ${run.config.steps}` : "";
+    const active = run.status === "running" || run.status === "starting";
+    const silent = active && run.heartbeat_age_s > DASH.staleAfterS;
+    const beat = run.heartbeat_at ? new Date(run.heartbeat_at).toLocaleTimeString() : "";
     const tr = row(tbody, [
       picker("A", run.id), picker("B", run.id), run.id, run.world, run.preset, status,
-      `${run.step ?? 0}${steps}`, run.heartbeat_at ? new Date(run.heartbeat_at).toLocaleTimeString() : "",
+      `${run.step ?? 0}${steps}`,
+      silent ? `${beat} (silent for ${Math.round(run.heartbeat_age_s)} s)` : beat,
       message, stop,
     ]);
     tr.dataset.runId = run.id;
