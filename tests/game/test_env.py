@@ -251,3 +251,12 @@ def test_beam_count_must_match_layout():
 
     with pytest.raises(ConfigError, match="laser.n_beams"):
         NavEnv("cluttered", EnvConfig(laser=LaserConfig(n_beams=360)))
+
+
+def test_make_passes_a_config():
+    env = gym.make("navcoach/Corridor-v0", config=quiet_config(max_steps=3))
+    try:
+        assert env.unwrapped.world_name == "corridor"
+        assert env.unwrapped.config.max_steps == 3 and env.unwrapped.config.laser.noise is False
+    finally:
+        env.close()
