@@ -11,6 +11,9 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class GameServerConfig:
+    world_processes: int | None = None
+    """Worker processes that step the worlds (one tick thread each); None: one per core,
+    0: step them inside the server process (tests, tiny machines)."""
     input_timeout_s: float = 0.3
     """A session with no fresh control message for this long stops stepping (robot halts)."""
     tick_resolution_s: float = 0.004

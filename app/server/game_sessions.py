@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import secrets
 import threading
 import time
@@ -28,10 +29,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from app.game.config import EnvConfig
 from app.game.layout import ACTION_HIGH, ACTION_LOW
 from app.server.game_config import GAME, GameServerConfig
 from app.server.game_protocol import Input
 from app.server.game_recorder import EpisodeRecorder, StepWriter
+from app.server.game_worlds import WorldWorker
 
 log = logging.getLogger("navcoach.server.sessions")
 
@@ -333,33 +336,101 @@ def player_standing(pool, player_id: int, world: str) -> dict:
     return {"rank": None, "best": None}
 
 
+class Lane:
+    """One tick thread and the worlds it steps: in its own worker process, or (with no
+    worker) in this process. Each session lives in one lane for its whole life."""
+
+    def __init__(self, manager: SessionManager, worker: WorldWorker | None) -> None:
+        self.worker = worker
+        self.sessions: dict[str, GameSession] = {}
+        self.tick_times: deque[float] = deque(maxlen=1000)
+        """Seconds each pass over this lane's sessions took (for the benchmark)."""
+        self._manager = manager
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="navcoach-ticks", daemon=True)
+        self._thread.start()
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self.sessions)
+
+    def make_env(self, world: str):
+        if self.worker is not None:
+            return self.worker.make_env(world, self._manager.env_config)
+        return self._manager.local_env(world)
+
+    def add(self, session: GameSession) -> None:
+        with self._lock:
+            self.sessions[session.id] = session
+
+    def _run(self) -> None:
+        resolution = self._manager.config.tick_resolution_s
+        while not self._stop.is_set():
+            started = time.monotonic()
+            with self._lock:
+                sessions = list(self.sessions.values())
+            for session in sessions:
+                try:
+                    session.tick(time.monotonic())
+                except Exception:
+                    log.exception("session %s failed; closing it", session.id)
+                    session.emit({"type": "error", "code": "internal", "message": "game error"})
+                    session.closed = True
+                if session.closed:
+                    with self._lock:
+                        self.sessions.pop(session.id, None)
+                    self._manager.forget(session.id)
+            elapsed = time.monotonic() - started
+            self.tick_times.append(elapsed)
+            time.sleep(max(0.0, resolution - elapsed))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        if self.worker is not None:
+            self.worker.close()
+
+
 class SessionManager:
-    """Holds every session of this server and the tick thread that steps them."""
+    """Holds every session of this server and the lanes (tick threads) that step them."""
 
     def __init__(
         self,
         pool,
         *,
         max_players: int,
-        make_env: Callable[[str], Any],
         sim_version: str,
+        env_config: EnvConfig | None = None,
+        local_env: Callable[[str], Any] | None = None,
         config: GameServerConfig = GAME,
     ) -> None:
+        """``local_env(world)`` builds worlds in this process when ``world_processes`` is 0;
+        worker processes build ``NavEnv(world, env_config)`` themselves."""
         self.pool = pool
         self.max_players = max_players
         self.config = config
         self.writer = StepWriter(pool)
-        self._make_env = make_env
+        self.env_config = env_config or EnvConfig()
+        self.local_env = local_env or self._local_env
         self._sim_version = sim_version
         self._sessions: dict[str, GameSession] = {}
         self._reserved = 0
         self._lock = threading.Lock()
-        self._stop = threading.Event()
         self._rng = np.random.default_rng()
-        self.tick_times = deque(maxlen=1000)
-        """Seconds each tick-thread pass took, for the benchmark and the health figures."""
-        self._thread = threading.Thread(target=self._run, name="navcoach-ticks", daemon=True)
-        self._thread.start()
+        processes = config.world_processes
+        if processes is None:
+            processes = os.cpu_count() or 1
+        self.lanes = (
+            [Lane(self, WorldWorker()) for _ in range(processes)]
+            if processes > 0
+            else [Lane(self, None)]
+        )
+
+    def _local_env(self, world: str):
+        from app.game.env import NavEnv
+
+        return NavEnv(world, self.env_config)
 
     def __len__(self) -> int:
         with self._lock:
@@ -368,6 +439,10 @@ class SessionManager:
     def get(self, session_id: str) -> GameSession | None:
         with self._lock:
             return self._sessions.get(session_id)
+
+    def forget(self, session_id: str) -> None:
+        with self._lock:
+            self._sessions.pop(session_id, None)
 
     def open(
         self, player: PlayerInfo, world: str, send: Callable[[str], None], driver: str = "human"
@@ -380,10 +455,10 @@ class SessionManager:
                     "Please try again in a few minutes."
                 )
             self._reserved += 1
+            lane = min(self.lanes, key=len)
         try:
-            env = self._make_env(world)
             session = GameSession(
-                env=env,
+                env=lane.make_env(world),
                 player=player,
                 driver=driver,
                 send=send,
@@ -395,42 +470,25 @@ class SessionManager:
             session.command("new_mission")
             with self._lock:
                 self._sessions[session.id] = session
+            lane.add(session)
         finally:
             with self._lock:
                 self._reserved -= 1
         return session
 
     def close(self, session: GameSession) -> None:
-        """The player left: the tick thread aborts the running episode and frees the world."""
+        """The player left: its lane aborts the running episode and frees the world."""
         session.command("close")
 
-    def _run(self) -> None:
-        resolution = self.config.tick_resolution_s
-        while not self._stop.is_set():
-            started = time.monotonic()
-            with self._lock:
-                sessions = list(self._sessions.values())
-            for session in sessions:
-                try:
-                    session.tick(time.monotonic())
-                except Exception:
-                    log.exception("session %s failed; closing it", session.id)
-                    session.command("close")
-                    session.emit({"type": "error", "code": "internal", "message": "game error"})
-                if session.closed:
-                    with self._lock:
-                        self._sessions.pop(session.id, None)
-            elapsed = time.monotonic() - started
-            self.tick_times.append(elapsed)
-            time.sleep(max(0.0, resolution - elapsed))
-
     def shutdown(self) -> None:
-        """Abort every running episode (steps kept), then stop the thread and the writer."""
-        for session in list(self._sessions.values()):
+        """Abort every running episode (steps kept), then stop the lanes and the writer."""
+        with self._lock:
+            sessions = list(self._sessions.values())
+        for session in sessions:
             session.command("close")
         deadline = time.monotonic() + 5.0
         while len(self) and time.monotonic() < deadline:
             time.sleep(self.config.tick_resolution_s)
-        self._stop.set()
-        self._thread.join(timeout=5.0)
+        for lane in self.lanes:
+            lane.stop()
         self.writer.close()

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import functools
-
 import pytest
 
 from app.game.config import EnvConfig
@@ -14,12 +12,6 @@ SHORT_EPISODE_STEPS = 25
 """Episodes in these tests time out after 2.5 s of play, so a whole one fits in a test."""
 
 
-def short_env(world: str, max_steps: int = SHORT_EPISODE_STEPS):
-    from app.game.env import NavEnv
-
-    return NavEnv(world, EnvConfig(max_steps=max_steps))
-
-
 @pytest.fixture
 def episode_steps() -> int:
     """Override in a test module for longer episodes."""
@@ -27,11 +19,16 @@ def episode_steps() -> int:
 
 
 @pytest.fixture
-def live(tmp_path, monkeypatch, episode_steps):
+def world_processes() -> int:
+    """Worlds in the server process by default (fast start); override to test workers."""
+    return 0
+
+
+@pytest.fixture
+def live(tmp_path, monkeypatch, episode_steps, world_processes):
     """(base_url, app) of a running server whose worlds end after ``episode_steps``."""
-    make = functools.partial(short_env, max_steps=episode_steps)
-    monkeypatch.setattr("app.server.routes.game._make_env", make)
-    with running_server(tmp_path, max_players=3) as running:
+    monkeypatch.setattr("app.server.routes.game.ENV_CONFIG", EnvConfig(max_steps=episode_steps))
+    with running_server(tmp_path, max_players=3, world_processes=world_processes) as running:
         yield running
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import threading
 import time
@@ -10,6 +11,7 @@ from pathlib import Path
 
 import uvicorn
 
+from app.server.game_config import GAME
 from app.server.main import create_app
 from app.settings import Settings
 
@@ -23,8 +25,15 @@ def free_port() -> int:
 
 
 @contextmanager
-def running_server(data_dir: Path, *, max_players: int = 8, database_url: str | None = None):
-    """Yields (base_url, app) while the server runs; shuts it down (lifespan included)."""
+def running_server(
+    data_dir: Path,
+    *,
+    max_players: int = 8,
+    database_url: str | None = None,
+    world_processes: int = 0,
+):
+    """Yields (base_url, app) while the server runs; shuts it down (lifespan included).
+    Worlds run inside the server process unless ``world_processes`` asks for workers."""
     settings = Settings(
         data_dir=data_dir,
         database_url=database_url or f"sqlite:///{data_dir / 'navcoach.db'}",
@@ -32,6 +41,7 @@ def running_server(data_dir: Path, *, max_players: int = 8, database_url: str | 
         max_players=max_players,
     )
     app = create_app(settings)
+    app.state.game_config = dataclasses.replace(GAME, world_processes=world_processes)
     port = free_port()
     server = uvicorn.Server(
         uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", ws_max_size=2**20)

@@ -1,7 +1,8 @@
 """The game: landing page, game page, its assets, the worlds list and the control websocket.
 
-Startup builds the session manager (tick thread), the loopback viser server and the actor
-shelf; shutdown aborts running episodes (their steps are kept) and stops them in reverse.
+Startup builds the session manager (world workers and their tick threads), the loopback viser
+server and the actor shelf; shutdown aborts running episodes (their steps are kept) and stops
+them in reverse. ``app.state.game_config``, when set before start-up, replaces ``GAME``.
 """
 
 from __future__ import annotations
@@ -43,10 +44,16 @@ class Close:
     BAD_WORLD = 4400
 
 
+ENV_CONFIG = None
+"""The episode rules of every game world: ``EnvConfig()``, the learner's, unless a test
+shortens them."""
+
+
 def _make_env(world: str):
+    """An in-process world, for lanes without a worker process (``world_processes=0``)."""
     from app.game.env import NavEnv
 
-    return NavEnv(world)
+    return NavEnv(world, ENV_CONFIG)
 
 
 async def startup(app: FastAPI) -> None:
@@ -54,8 +61,10 @@ async def startup(app: FastAPI) -> None:
     manager = SessionManager(
         app.state.pool,
         max_players=settings.max_players,
-        make_env=_make_env,
         sim_version=SIM_VERSION,
+        env_config=ENV_CONFIG,
+        local_env=lambda world: _make_env(world),
+        config=getattr(app.state, "game_config", GAME),
     )
     app.state.sessions = manager
     app.state.viser = ViserHub(manager.get)
