@@ -9,8 +9,9 @@ Where the time goes and what is saved (see ``navcoach bench learner``):
   respect to Q_i is a per-sample scalar ``g_i``, so backpropagating ``g`` with the batch actions
   as leaves gives ``g_i * grad_a Q_i`` for free, and dividing by ``g_i`` recovers the
   gradient (``g_i`` is kept away from zero by a factor far below float precision).
-- The actor step backpropagates through a frozen critic, so no critic weight gradients are
-  computed for it.
+- The actor step needs only dQ/da at a = pi(s): the critic computes it by a short hand-written
+  backward pass (no critic graph, no critic weight gradients), and ``pi`` is backpropagated
+  from it. The reported actor loss is -mean Q(s, pi(s)) from that same pass.
 - Fused Adam, gradients set to None, and one ``_foreach_lerp_`` per network for the soft update.
 """
 
@@ -115,20 +116,20 @@ class DDPGAgent:
         grad_a = actions.grad / g_safe.unsqueeze(-1)
         self.critic_opt.step()
 
-        # actor: maximise Q(s, pi(s)) through the frozen, freshly updated critic
-        self.critic.requires_grad_(False)
-        actor_loss = -self.critic(batch.obs, self.actor(batch.obs)).mean()
+        # actor: ascend Q(s, pi(s)) of the freshly updated critic; dQ/da comes from the
+        # critic's hand-written action gradient, so no critic graph is built or walked
+        pi = self.actor(batch.obs)
+        q_pi, dq_da = self.critic.action_gradient(batch.obs, pi.detach())
         self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
+        pi.backward(dq_da * (-1.0 / n))
         self.actor_opt.step()
-        self.critic.requires_grad_(True)
 
         for target_params, params in self._pairs:
             soft_update(target_params, params, cfg.tau)
         self.updates += 1
         return UpdateStats(
             critic_loss=(batch.weights * td_error.square()).mean(),
-            actor_loss=actor_loss.detach(),
+            actor_loss=-q_pi.mean(),
             q_mean=q.detach().mean(),
             demo_fraction=batch.is_demo.float().mean(),
             priorities=priorities(td_error, grad_a, batch.is_demo, cfg),

@@ -54,3 +54,22 @@ class Critic(nn.Module):
         h = torch.relu(self.merge(torch.cat([h, action], dim=-1)))
         h = torch.relu(self.third(h))
         return self.q_out(h).squeeze(-1)
+
+    @torch.no_grad()
+    def action_gradient(
+        self, obs: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(Q(s, a), dQ(s, a)/da) per sample, the gradient by a hand-written backward pass
+        through the layers above the action.
+
+        Autograd would also form the gradient of the merge layer's whole 502-wide input and
+        keep the graph; here only the two action columns are multiplied out. Used for the
+        actor's step (at a = pi(s)); equals ``autograd.grad(Q.sum(), a)`` (tested).
+        """
+        h1 = torch.relu(self.state_in(obs))
+        z2 = self.merge(torch.cat([h1, action], dim=-1))
+        z3 = self.third(torch.relu(z2))
+        q = self.q_out(torch.relu(z3)).squeeze(-1)
+        d3 = self.q_out.weight.expand(z3.shape[0], -1) * (z3 > 0)
+        d2 = (d3 @ self.third.weight) * (z2 > 0)
+        return q, d2 @ self.merge.weight[:, h1.shape[-1] :]

@@ -96,17 +96,16 @@ class ReplayBuffer:
     def sample(self, batch_size: int, beta: float) -> Batch:
         if len(self) == 0:
             raise ReplayError("cannot sample from an empty replay buffer")
-        idx = self.tree.sample(batch_size, self.rng)
-        p = self.tree.get(idx)
-        weights = (p / p.min()) ** -beta if beta > 0 else np.ones(batch_size)
-        rows = torch.from_numpy(self.data.take(idx, axis=0))
-        cols = self._cols
+        idx, p = self.tree.sample(batch_size, self.rng)
+        weights = (p * (1.0 / p.min())) ** -beta if beta > 0 else np.ones(batch_size)
+        rows = self.data.take(idx, axis=0)
+        cols = self._cols  # numpy views wrapped by torch: no torch indexing ops per batch
         return Batch(
-            obs=rows[:, cols["obs"]],
-            actions=rows[:, cols["actions"]],
-            rewards=rows[:, cols["rewards"]].squeeze(-1),
-            next_obs=rows[:, cols["next_obs"]],
-            terminated=rows[:, cols["terminated"]].squeeze(-1),
+            obs=torch.from_numpy(rows[:, cols["obs"]]),
+            actions=torch.from_numpy(rows[:, cols["actions"]]),
+            rewards=torch.from_numpy(rows[:, cols["rewards"].start]),
+            next_obs=torch.from_numpy(rows[:, cols["next_obs"]]),
+            terminated=torch.from_numpy(rows[:, cols["terminated"].start]),
             weights=torch.from_numpy(weights.astype(np.float32)),
             is_demo=torch.from_numpy(idx < self.n_demo),
             indices=idx,

@@ -32,6 +32,7 @@ class SumTree:
         self.depth = max(1, int(np.ceil(np.log2(self.capacity))))
         self.size = 1 << self.depth
         self.tree = np.zeros(2 * self.size, dtype=np.float64)
+        self._pairs = self.tree.reshape(-1, 2)  # row i holds the children of node i
         self._top = min(self.depth, DENSE_LEVELS)  # level searched by cumsum
 
     @property
@@ -59,19 +60,20 @@ class SumTree:
                 raise ValueError("sum tree values must be finite and >= 0")
         if idx.size == 0:
             return
-        tree = self.tree
+        tree, pairs = self.tree, self._pairs
         node = idx + self.size
         tree[node] = vals  # numpy's fancy assignment keeps the last of repeated indices
         for _ in range(self.depth - self._top):
             node >>= 1
-            left = node << 1
-            tree[node] = tree[left] + tree[left + 1]
+            children = pairs.take(node, axis=0)
+            tree[node] = children[:, 0] + children[:, 1]
         for level in range(self._top - 1, -1, -1):
             lo = 1 << level
             np.add(tree[2 * lo : 4 * lo : 2], tree[2 * lo + 1 : 4 * lo : 2], out=tree[lo : 2 * lo])
 
-    def find(self, prefix: np.ndarray) -> np.ndarray:
-        """For each u, the leaf j with cumsum(leaves)[j - 1] <= u < cumsum(leaves)[j].
+    def find(self, prefix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For each u, the leaf j with cumsum(leaves)[j - 1] <= u < cumsum(leaves)[j], and
+        the leaf's value (returned because the caller needs it and it is one gather here).
 
         Values outside [0, total) are clipped into it, and a leaf of value 0 is never
         returned while the tree holds any positive value (rounding cannot land on one).
@@ -91,18 +93,21 @@ class SumTree:
             u -= left * go_right
             node += go_right
         leaf = node - self.size
-        zero = self.tree[node] == 0
-        if zero.any():  # u fell one ulp past a subtree: take the nearest positive leaf below
+        values = tree[node]
+        if not values.all():  # u fell one ulp past a subtree: take the nearest positive leaf
+            zero = values == 0
             leaf[zero] = [self._positive_leaf_at_or_before(i) for i in leaf[zero]]
-        return leaf
+            values = self.get(leaf)
+        return leaf, values
 
     def _positive_leaf_at_or_before(self, leaf: int) -> int:
         leaves = self.tree[self.size : self.size + self.capacity]
         before = np.flatnonzero(leaves[: leaf + 1] > 0)
         return int(before[-1]) if before.size else int(np.flatnonzero(leaves > 0)[0])
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
-        """Stratified proportional sampling: one uniform draw in each of B equal segments."""
+    def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Stratified proportional sampling, one uniform draw in each of B equal segments;
+        returns (leaf indices, leaf values)."""
         total = self.tree[1]
         if total <= 0:
             raise ValueError("cannot sample from an empty sum tree (total priority is 0)")

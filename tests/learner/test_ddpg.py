@@ -151,3 +151,33 @@ def test_state_dict_round_trip():
     obs = np.random.default_rng(0).random(28, dtype=np.float32)
     np.testing.assert_array_equal(a.act(obs), b.act(obs))
     assert b.updates == 1
+
+
+def test_hand_written_action_gradient_equals_autograd():
+    critic = Critic(24)
+    obs, a = torch.rand(50, 28), (torch.rand(50, 2) * 2 - 1).requires_grad_(True)
+    q = critic(obs, a)
+    (expected,) = torch.autograd.grad(q.sum(), a)
+    q2, grad = critic.action_gradient(obs, a.detach())
+    np.testing.assert_allclose(grad.numpy(), expected.numpy(), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(q2.numpy(), q.detach().numpy(), rtol=1e-6)
+
+
+def test_actor_step_equals_the_autograd_actor_loss_step():
+    cfg = TINY.replace(actor_lr=1e-2)
+    agent = DDPGAgent(cfg, seed=0)
+    batch = random_batch()
+    reference = DDPGAgent(cfg, seed=0)
+    reference.load_state_dict(agent.state_dict())
+    agent.update(batch)
+    # the reference: the same critic step, then the textbook actor loss through autograd
+    critic_after = agent.critic
+    actor = reference.actor
+    opt = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
+    opt.load_state_dict(reference.actor_opt.state_dict())
+    loss = -critic_after(batch.obs, actor(batch.obs)).mean()
+    opt.zero_grad()
+    loss.backward()
+    opt.step()
+    for p, r in zip(agent.actor.parameters(), actor.parameters(), strict=True):
+        np.testing.assert_allclose(p.detach().numpy(), r.detach().numpy(), rtol=1e-4, atol=1e-6)

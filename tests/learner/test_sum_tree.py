@@ -24,7 +24,8 @@ def test_prefix_search_matches_brute_force(capacity):
     tree.update(np.arange(capacity), leaves)
     assert tree.total == pytest.approx(leaves.sum())
     u = rng.uniform(0, leaves.sum(), 2000)
-    found = tree.find(u)
+    found, values = tree.find(u)
+    np.testing.assert_array_equal(values, leaves[found])
     expected = brute_find(leaves, u)
     # only rounding at a boundary may disagree, and then to a neighbouring positive leaf
     assert np.mean(found == expected) > 0.999
@@ -51,7 +52,7 @@ def test_batched_updates_with_duplicates_keep_every_sum_exact():
     assert np.allclose(t[internal], t[2 * internal] + t[2 * internal + 1])
     assert tree.total == pytest.approx(leaves.sum())
     u = rng.uniform(0, leaves.sum(), 500)
-    assert np.mean(tree.find(u) == brute_find(leaves, u)) > 0.999
+    assert np.mean(tree.find(u)[0] == brute_find(leaves, u)) > 0.999
 
 
 def test_out_of_range_values_and_indices_are_refused():
