@@ -138,15 +138,15 @@ function showRuns(runs) {
   for (const run of runs) {
     const status = el("span", run.status, { class: `status-${run.status}` });
     const message = el("pre", run.message || "", { class: "message" });
+    const steps = run.config && run.config.steps ? ` / ${run.config.steps}` : "";
+    const active = run.status === "running" || run.status === "starting";
+    const silent = active && run.heartbeat_age_s > DASH.staleAfterS;
+    const beat = run.heartbeat_at ? new Date(run.heartbeat_at).toLocaleTimeString() : "";
     let stop = "";
     if (active) {
       stop = el("button", "stop");
       stop.onclick = () => stopRun(run.id);
     }
-    const steps = run.config && run.config.steps ? ` / ${run.config.steps}` : "";
-    const active = run.status === "running" || run.status === "starting";
-    const silent = active && run.heartbeat_age_s > DASH.staleAfterS;
-    const beat = run.heartbeat_at ? new Date(run.heartbeat_at).toLocaleTimeString() : "";
     const tr = row(tbody, [
       picker("A", run.id), picker("B", run.id), run.id, run.world, run.preset, status,
       `${run.step ?? 0}${steps}`,

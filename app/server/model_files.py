@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import threading
 from pathlib import Path
+from typing import Literal
 
 from fastapi import Request
 from fastapi.responses import FileResponse
@@ -18,6 +19,7 @@ from fastapi.responses import FileResponse
 from app.server.errors import NotFound
 
 FORMATS = ("onnx", "torchscript", "state_dict")
+Format = Literal[FORMATS]  # type: ignore[valid-type]
 SUFFIX = {"onnx": ".onnx", "torchscript": ".ts.pt", "state_dict": ".state_dict.pt"}
 MEDIA_TYPE = "application/octet-stream"
 CARD_HEADER = "X-Model-Card"

@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 PRESETS = tuple(sorted(LEARNER_PRESETS))
 ACTIVE = ("starting", "running")
 ENDED = ("finished", "stopped", "failed")
+MAX_STEPS = 10_000_000
+"""Largest step budget a request may ask for."""
 
 
 class RunRequestError(BadRequest):
@@ -53,8 +55,7 @@ class SupervisorConfig:
     """Time between SIGTERM and SIGKILL when the operator stops a run."""
     log_tail_chars: int = 1500
     """How much of a dead learner's log goes into the failure reason."""
-    max_steps: int = 10_000_000
-    """Largest step budget a request may ask for."""
+    max_steps: int = MAX_STEPS
     learner_args: tuple[str, ...] = ()
     """Extra arguments for every learner this server starts, e.g. ("--set", "hidden=64")."""
 

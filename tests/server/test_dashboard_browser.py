@@ -31,6 +31,15 @@ def start_run(page, preset: str, steps: int) -> None:
     page.click("#start-form button[type=submit]")
 
 
+def listed(page, run_id: int) -> bool:
+    """The run is in the runs table; an error shown by the page fails at once."""
+    error = page.inner_text("#start-error")
+    assert not error, error
+    state = page.inner_text("#plot-state")
+    assert "failed" not in state, state
+    return run_status(page, run_id) is not None
+
+
 def run_status(page, run_id: int) -> str | None:
     row = page.locator(f"#runs tbody tr[data-run-id='{run_id}']")
     return row.get_attribute("data-status") if row.count() else None
@@ -54,9 +63,9 @@ def test_dashboard_shows_live_overlaid_plots_of_two_runs(tmp_path):
         )
 
         start_run(page, "ddpgfd", 1200)
-        wait_for(lambda: run_status(page, 1), 30, "run 1 in the table")
+        wait_for(lambda: listed(page, 1), 30, "run 1 in the table")
         start_run(page, "ddpg", 400)
-        wait_for(lambda: run_status(page, 2), 30, "run 2 in the table")
+        wait_for(lambda: listed(page, 2), 30, "run 2 in the table")
 
         # live: the reward plot has points while run 1 is still training
         wait_for(

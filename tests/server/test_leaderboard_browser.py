@@ -21,13 +21,10 @@ PAGE_TIMEOUT_MS = 20_000
 
 @pytest.fixture
 def short_missions(monkeypatch):
+    """Game worlds time out after EPISODE_STEPS (the game tests' own switch for this)."""
     from app.game.config import EnvConfig
-    from app.game.env import NavEnv
 
-    monkeypatch.setattr(
-        "app.server.routes.game._make_env",
-        lambda world: NavEnv(world, EnvConfig(max_steps=EPISODE_STEPS)),
-    )
+    monkeypatch.setattr("app.server.routes.game.ENV_CONFIG", EnvConfig(max_steps=EPISODE_STEPS))
 
 
 def play_as_player(base: str, name: str, world: str) -> dict:

@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import FileResponse
 
 from app.server.errors import NotFound
-from app.server.model_files import FORMATS, actor_file, checkpoint_card
+from app.server.model_files import Format, actor_file, checkpoint_card
 from app.server.params import World
 
 router = APIRouter(prefix="/api/models", tags=["models"])
 
-Format = Literal[FORMATS]  # type: ignore[valid-type]
 WorldQuery = Annotated[World | None, Query(description="only this world's runs")]
 
 

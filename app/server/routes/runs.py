@@ -16,9 +16,16 @@ from pydantic import BaseModel, Field
 
 from app.server.auth import require_operator
 from app.server.errors import NotFound
-from app.server.model_files import FORMATS, actor_file, checkpoint_card, downloads
+from app.server.model_files import Format, actor_file, checkpoint_card, downloads
 from app.server.params import MAX_STEP, CheckpointId, JsonInt, RunId, World
-from app.server.supervisor import DEMO_SOURCES, PRESETS, RunNotActive, RunRequest, Supervisor
+from app.server.supervisor import (
+    DEMO_SOURCES,
+    MAX_STEPS,
+    PRESETS,
+    RunNotActive,
+    RunRequest,
+    Supervisor,
+)
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
@@ -26,13 +33,12 @@ MAX_SEED = 2**31 - 1
 MAX_WINDOW = 1_000_000
 Preset = Literal[PRESETS]  # type: ignore[valid-type]
 DemoSource = Literal[DEMO_SOURCES]  # type: ignore[valid-type]
-Format = Literal[FORMATS]  # type: ignore[valid-type]
 
 
 class RunStart(BaseModel):
     world: World
     preset: Preset
-    steps: JsonInt = Field(ge=1, le=10_000_000, examples=[2000])
+    steps: JsonInt = Field(ge=1, le=MAX_STEPS, examples=[2000])
     seed: JsonInt = Field(0, ge=0, le=MAX_SEED)
     demo_sources: list[DemoSource] | None = Field(
         None, description="demonstration sources to learn from; omitted: the preset's default"
