@@ -6,7 +6,9 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
 
+import pytest
 from sqlalchemy import inspect
 
 from app.storage import migrate
@@ -44,3 +46,26 @@ def test_db_upgrade_command_works_from_another_directory(tmp_path):
         assert migrate.current_revision(engine) == migrate.head_revision()
     finally:
         engine.dispose()
+
+
+@pytest.mark.timeout(60)  # without the lock, PostgreSQL upgrades block each other for good
+def test_servers_starting_together_upgrade_one_at_a_time(db_url):
+    """Several processes upgrading an empty database at once: one migrates, the rest find it
+    done (an advisory lock on PostgreSQL, BEGIN IMMEDIATE on SQLite)."""
+    engines = [make_engine(db_url) for _ in range(4)]
+    results: list[object] = []
+
+    def upgrade(engine) -> None:
+        try:
+            results.append(migrate.upgrade(engine))
+        except Exception as exc:  # collected and asserted below
+            results.append(exc)
+
+    threads = [threading.Thread(target=upgrade, args=(e,)) for e in engines]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    for engine in engines:
+        engine.dispose()
+    assert results == [migrate.head_revision()] * len(engines)
