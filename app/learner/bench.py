@@ -15,6 +15,7 @@ import argparse
 import copy
 import time
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -48,6 +49,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=3,
         help="alternating rounds per variant; the best round counts (learner)",
     )
+    parser.add_argument(
+        "--learner-threads",
+        type=int,
+        default=1,
+        help="torch intra-op threads, as the learner runs by default (learner)",
+    )
 
 
 class BaselineDDPG:
@@ -70,14 +77,9 @@ class BaselineDDPG:
             target = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
         actions = batch.actions.clone().requires_grad_(self.with_priorities)
         q = self.critic(batch.obs, actions)
-        critic_loss = (batch.weights * (target - q).square()).mean()
-        self.critic_opt.zero_grad()
-        critic_loss.backward()
-        self.critic_opt.step()
         prio = None
-        if self.with_priorities:
-            q2 = self.critic(batch.obs, actions)
-            (grad_a,) = torch.autograd.grad(q2.sum(), actions)
+        if self.with_priorities:  # the same priority as DDPGAgent, the obvious way
+            (grad_a,) = torch.autograd.grad(q.sum(), actions, retain_graph=True)
             td = (target - q).detach()
             prio = (
                 (
@@ -89,6 +91,10 @@ class BaselineDDPG:
                 .double()
                 .numpy()
             )
+        critic_loss = (batch.weights * (target - q).square()).mean()
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
         actor_loss = -self.critic(batch.obs, self.actor(batch.obs)).mean()
         self.actor_opt.zero_grad()
         actor_loss.backward()
@@ -113,25 +119,35 @@ def _random_batch(batch_size: int, rng: np.random.Generator) -> Batch:
     )
 
 
-def _rate(fn: Callable[[], object], seconds: float) -> float:
-    """Calls per second of ``fn`` over about ``seconds`` (after a short warm-up)."""
+class Rate(NamedTuple):
+    cpu: float
+    """Calls per second of this process's CPU time: robust to other users of the machine."""
+    wall: float
+    """Calls per wall-clock second: what a user sees, lower whenever the cores are shared."""
+
+
+def _rate(fn: Callable[[], object], seconds: float) -> Rate:
+    """Calls per CPU second and per wall second of ``fn`` over about ``seconds``."""
     for _ in range(WARMUP_CALLS):
         fn()
-    calls, start = 0, time.perf_counter()
-    while (elapsed := time.perf_counter() - start) < seconds:
+    calls, wall0, cpu0 = 0, time.perf_counter(), time.process_time()
+    while time.perf_counter() - wall0 < seconds:
         fn()
         calls += 1
-    return calls / elapsed
+    wall, cpu = time.perf_counter() - wall0, max(time.process_time() - cpu0, 1e-9)
+    return Rate(calls / cpu, calls / wall)
 
 
 def _best_rates(
     variants: dict[str, Callable[[], object]], seconds: float, rounds: int
-) -> dict[str, float]:
-    """Alternate the variants round by round so that load from other users hits all alike."""
-    best = dict.fromkeys(variants, 0.0)
+) -> dict[str, Rate]:
+    """Alternate the variants round by round so that load from other users hits all alike;
+    keep each variant's best round."""
+    best = {name: Rate(0.0, 0.0) for name in variants}
     for _ in range(rounds):
         for name, fn in variants.items():
-            best[name] = max(best[name], _rate(fn, seconds / rounds))
+            r = _rate(fn, seconds / rounds)
+            best[name] = Rate(max(best[name].cpu, r.cpu), max(best[name].wall, r.wall))
     return best
 
 
@@ -194,53 +210,68 @@ def bench_per(
         flat[idx] = new_p
 
     rates = _best_rates({"navcoach": navcoach, "released": released}, seconds, rounds)
-    return {k: v * batch_size for k, v in rates.items()}
+    return {k: Rate(v.cpu * batch_size, v.wall * batch_size) for k, v in rates.items()}
 
 
 def run_bench(args: argparse.Namespace) -> str:
     seconds = args.learner_seconds / (4 if args.quick else 1)
     rounds = args.learner_rounds
+    threads_before = torch.get_num_threads()
+    torch.set_num_threads(args.learner_threads)
+    try:
+        return _report(args, seconds, rounds)
+    finally:
+        torch.set_num_threads(threads_before)
+
+
+def _report(args: argparse.Namespace, seconds: float, rounds: int) -> str:
     lines = [
-        f"torch {torch.__version__}, {torch.get_num_threads()} threads; networks 3 x 500 "
-        f"(actor and critic), Adam; each variant timed in {rounds} alternating rounds, "
-        f"best round reported.",
+        f"torch {torch.__version__}, {torch.get_num_threads()} intra-op thread(s) (the "
+        f"learner's default); actor and critic 3 x 500, Adam. Each variant is timed in "
+        f"{rounds} alternating rounds and its best round is kept. Rates per CPU-second of the "
+        f"benchmark process come first (other users of this shared machine do not change "
+        f"them); per wall-clock second in brackets.",
         "",
-        "Gradient updates per second (same networks, same batch, same run):",
+        "Gradient updates per second, same networks, same batch, same run:",
         "",
         "| batch | navcoach update (incl. priorities) | plain DDPG update | speed-up "
-        "| plain + priorities via autograd.grad | speed-up | target |",
+        "| plain + priorities by autograd.grad | speed-up | target >= "
+        f"{UPDATE_TARGET}x vs plain |",
         "|---:|---:|---:|---:|---:|---:|---|",
     ]
     for bs in args.learner_batches:
         r = bench_updates(bs, seconds, rounds)
-        s1, s2 = r["navcoach"] / r["plain"], r["navcoach"] / r["plain_prio"]
+        s1, s2 = r["navcoach"].cpu / r["plain"].cpu, r["navcoach"].cpu / r["plain_prio"].cpu
         met = "met" if s1 >= UPDATE_TARGET else "NOT met"
         lines.append(
-            f"| {bs} | {r['navcoach']:.1f} | {r['plain']:.1f} | {s1:.2f}x "
-            f"| {r['plain_prio']:.1f} | {s2:.2f}x | >= {UPDATE_TARGET}x vs plain: "
-            f"{met} |"
+            f"| {bs} | {r['navcoach'].cpu:.1f} ({r['navcoach'].wall:.1f}) "
+            f"| {r['plain'].cpu:.1f} ({r['plain'].wall:.1f}) | {s1:.2f}x "
+            f"| {r['plain_prio'].cpu:.1f} ({r['plain_prio'].wall:.1f}) | {s2:.2f}x | {met} |"
         )
     capacity = QUICK_CAPACITY if args.quick else PER_CAPACITY
     buf = _filled_buffer(capacity)
     lines += [
         "",
-        f"Prioritized replay at capacity {capacity:,}: sample (indices, weights, gathered "
-        f"transitions as tensors) + priority update, transitions per second:",
+        f"Prioritized replay at capacity {capacity:,} (1% demonstrations): sample (indices, "
+        f"importance weights, gathered transitions as tensors) + priority update, "
+        f"transitions per second:",
         "",
         "| batch | navcoach sum tree | released code (np.random.choice, O(N)) | speed-up "
-        "| target |",
+        f"| target >= {PER_TARGET:,.0f}/s |",
         "|---:|---:|---:|---:|---|",
     ]
     for bs in args.learner_batches:
         r = bench_per(capacity, bs, seconds, rounds, buf)
-        met = "met" if r["navcoach"] >= PER_TARGET else "NOT met"
+        met = "met" if r["navcoach"].cpu >= PER_TARGET else "NOT met"
         lines.append(
-            f"| {bs} | {r['navcoach']:,.0f} | {r['released']:,.0f} "
-            f"| {r['navcoach'] / r['released']:.0f}x | >= {PER_TARGET:,.0f}/s: {met} |"
+            f"| {bs} | {r['navcoach'].cpu:,.0f} ({r['navcoach'].wall:,.0f}) "
+            f"| {r['released'].cpu:,.0f} ({r['released'].wall:,.0f}) "
+            f"| {r['navcoach'].cpu / r['released'].cpu:.0f}x | {met} |"
         )
     lines += [
         "",
-        "Reference (REFERENCE.md section 3): cpprb sample + update_priorities "
-        "about 820,000/s on this kind of machine.",
+        "Reference (REFERENCE.md section 3, measured earlier on this kind of machine, "
+        "not in this run): cpprb sample + update_priorities about 820,000/s; a plain "
+        "PyTorch DDPG update about 55/s at batch 256 and 30/s at 512 on 2 threads.",
     ]
     return "\n".join(lines)

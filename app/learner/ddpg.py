@@ -11,7 +11,10 @@ Where the time goes and what is saved (see ``navcoach bench learner``):
   gradient (``g_i`` is kept away from zero by a factor far below float precision).
 - The actor step needs only dQ/da at a = pi(s): the critic computes it by a short hand-written
   backward pass (no critic graph, no critic weight gradients), and ``pi`` is backpropagated
-  from it. The reported actor loss is -mean Q(s, pi(s)) from that same pass.
+  from it. Both steps use the critic as it was before this update (as the gradients of one
+  update are commonly taken), so the state's share of the merge layer, the critic's
+  largest matrix product, is computed once for the stored and the actor's actions. The
+  reported actor loss is -mean Q(s, pi(s)) from that same pass.
 - Fused Adam, gradients set to None, and one ``_foreach_lerp_`` per network for the soft update.
 """
 
@@ -106,7 +109,8 @@ class DDPGAgent:
 
         # critic: weighted squared TD error, with grad_a Q recovered from the same backward
         actions = batch.actions.detach().clone().requires_grad_(True)
-        q = self.critic(batch.obs, actions)
+        trunk = self.critic.trunk(batch.obs)
+        q = self.critic.head(trunk, actions)
         td_error = (target - q).detach()
         n = q.shape[0]
         g = (-2.0 / n) * batch.weights * td_error  # dL/dQ_i of mean(w * (y - Q)^2)
@@ -114,12 +118,13 @@ class DDPGAgent:
         self.critic_opt.zero_grad(set_to_none=True)
         q.backward(g_safe)
         grad_a = actions.grad / g_safe.unsqueeze(-1)
-        self.critic_opt.step()
 
-        # actor: ascend Q(s, pi(s)) of the freshly updated critic; dQ/da comes from the
-        # critic's hand-written action gradient, so no critic graph is built or walked
+        # actor: ascend Q(s, pi(s)) of the same (pre-step) critic, reusing its state trunk;
+        # dQ/da comes from the critic's hand-written action gradient, so no critic graph is
+        # built or walked. Taken before the critic's step, which changes its weights in place.
         pi = self.actor(batch.obs)
-        q_pi, dq_da = self.critic.action_gradient(batch.obs, pi.detach())
+        q_pi, dq_da = self.critic.action_gradient(trunk.detach(), pi.detach())
+        self.critic_opt.step()
         self.actor_opt.zero_grad(set_to_none=True)
         pi.backward(dq_da * (-1.0 / n))
         self.actor_opt.step()

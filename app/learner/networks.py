@@ -8,6 +8,7 @@ buffers so that they travel with the weights into checkpoints and exports.
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from app.game.layout import ACT_DIM, ACTION_HIGH, ACTION_LOW, OBS_DIM
@@ -50,26 +51,34 @@ class Critic(nn.Module):
         self.q_out = nn.Linear(hidden, 1)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.head(self.trunk(obs), action)
+
+    def trunk(self, obs: torch.Tensor) -> torch.Tensor:
+        """The state's share of the merge layer, ``W_s relu(W_1 s + b_1) + b``: the same for
+        every action, so one update computes it once for the stored and the actor's action.
+        (``merge(cat(h, a)) == W_s h + W_a a + b``: the merge weight is split by columns.)"""
         h = torch.relu(self.state_in(obs))
-        h = torch.relu(self.merge(torch.cat([h, action], dim=-1)))
-        h = torch.relu(self.third(h))
-        return self.q_out(h).squeeze(-1)
+        return F.linear(h, self.merge.weight[:, : h.shape[-1]], self.merge.bias)
+
+    def head(self, trunk: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        z2 = trunk + F.linear(action, self.merge.weight[:, trunk.shape[-1] :])
+        return self.q_out(torch.relu(self.third(torch.relu(z2)))).squeeze(-1)
 
     @torch.no_grad()
     def action_gradient(
-        self, obs: torch.Tensor, action: torch.Tensor
+        self, trunk: torch.Tensor, action: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(Q(s, a), dQ(s, a)/da) per sample, the gradient by a hand-written backward pass
-        through the layers above the action.
+        """(Q(s, a), dQ(s, a)/da) per sample from a precomputed :meth:`trunk`, the gradient
+        by a hand-written backward pass through the layers above the action.
 
-        Autograd would also form the gradient of the merge layer's whole 502-wide input and
-        keep the graph; here only the two action columns are multiplied out. Used for the
-        actor's step (at a = pi(s)); equals ``autograd.grad(Q.sum(), a)`` (tested).
+        Autograd would keep a graph and form the gradient of the merge layer's whole input;
+        here only the two action columns are multiplied out. Used for the actor's step (at
+        a = pi(s)); equals ``autograd.grad(Q.sum(), a)`` (tested).
         """
-        h1 = torch.relu(self.state_in(obs))
-        z2 = self.merge(torch.cat([h1, action], dim=-1))
+        w_action = self.merge.weight[:, trunk.shape[-1] :]
+        z2 = trunk + F.linear(action, w_action)
         z3 = self.third(torch.relu(z2))
         q = self.q_out(torch.relu(z3)).squeeze(-1)
         d3 = self.q_out.weight.expand(z3.shape[0], -1) * (z3 > 0)
         d2 = (d3 @ self.third.weight) * (z2 > 0)
-        return q, d2 @ self.merge.weight[:, h1.shape[-1] :]
+        return q, d2 @ w_action

@@ -147,6 +147,13 @@ class Trainer:
             self.rewards.extend(batch.rewards.tolist())
             self.env_steps += len(batch)
             episode_ids.update(batch.episode_ids.tolist())
+            self.pool.heartbeat(
+                self.run_id,
+                "running",
+                step=self.env_steps,
+                pid=os.getpid(),
+                message=f"rebuilding the buffer: {self.env_steps} own steps",
+            )
         self.episodes = len(episode_ids)
         if episode_ids:
             last = self.pool.get_episode(max(episode_ids))
@@ -318,8 +325,23 @@ class Trainer:
         self._flush()
         eval_results = None
         if run_eval and self.config.eval_missions > 0:
+            done = []
+
+            def alive(_seed: int, _steps: list, _outcome: str) -> None:
+                done.append(_outcome)  # evaluations take a while: keep the heartbeat fresh
+                self.pool.heartbeat(
+                    self.run_id,
+                    "running",
+                    step=self.env_steps,
+                    message=(f"evaluating: mission {len(done)}/{self.config.eval_missions}"),
+                )
+
             result = evaluate(
-                self.agent.act, self.world, self.config.eval_missions, env_config=self.env_config
+                self.agent.act,
+                self.world,
+                self.config.eval_missions,
+                env_config=self.env_config,
+                record=alive,
             )
             eval_results = result.to_dict()
             self.pool.add_metrics(self.run_id, self.env_steps, result.metrics())
@@ -386,7 +408,8 @@ class Trainer:
                 if self.env_steps % cfg.checkpoint_every == 0:
                     self.checkpoint(run_eval=self._eval_due())
             if self.last_checkpoint_step != self.env_steps:
-                self.checkpoint(run_eval=self.env_steps >= self.total_steps)
+                finished = self.env_steps >= self.total_steps
+                self.checkpoint(run_eval=finished and self.config.eval_every > 0)
             self._report(window, time.monotonic())
         finally:
             self.env.close()

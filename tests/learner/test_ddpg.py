@@ -153,12 +153,23 @@ def test_state_dict_round_trip():
     assert b.updates == 1
 
 
+def test_split_merge_layer_equals_the_concatenated_one():
+    critic = Critic(24)
+    obs, a = torch.rand(9, 28), torch.rand(9, 2)
+    h = torch.relu(critic.state_in(obs))
+    h = torch.relu(critic.merge(torch.cat([h, a], dim=-1)))
+    expected = critic.q_out(torch.relu(critic.third(h))).squeeze(-1)
+    np.testing.assert_allclose(
+        critic(obs, a).detach().numpy(), expected.detach().numpy(), rtol=1e-5, atol=1e-6
+    )
+
+
 def test_hand_written_action_gradient_equals_autograd():
     critic = Critic(24)
     obs, a = torch.rand(50, 28), (torch.rand(50, 2) * 2 - 1).requires_grad_(True)
     q = critic(obs, a)
     (expected,) = torch.autograd.grad(q.sum(), a)
-    q2, grad = critic.action_gradient(obs, a.detach())
+    q2, grad = critic.action_gradient(critic.trunk(obs).detach(), a.detach())
     np.testing.assert_allclose(grad.numpy(), expected.numpy(), rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(q2.numpy(), q.detach().numpy(), rtol=1e-6)
 
@@ -170,12 +181,11 @@ def test_actor_step_equals_the_autograd_actor_loss_step():
     reference = DDPGAgent(cfg, seed=0)
     reference.load_state_dict(agent.state_dict())
     agent.update(batch)
-    # the reference: the same critic step, then the textbook actor loss through autograd
-    critic_after = agent.critic
+    # the reference: the textbook actor loss through autograd, on the critic of before the step
     actor = reference.actor
     opt = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
     opt.load_state_dict(reference.actor_opt.state_dict())
-    loss = -critic_after(batch.obs, actor(batch.obs)).mean()
+    loss = -reference.critic(batch.obs, actor(batch.obs)).mean()
     opt.zero_grad()
     loss.backward()
     opt.step()

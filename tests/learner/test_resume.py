@@ -102,3 +102,24 @@ def test_resume_after_sigkill(tmp_path):
     assert run["status"] == "finished" and run["step"] == STEPS
     assert pool.checkpoints(run_id)[-1]["step"] == STEPS
     pool.close()
+
+
+@pytest.mark.slow
+def test_sigterm_stops_cleanly_with_a_final_checkpoint(tmp_path):
+    from app.storage.pool import Pool
+
+    url = f"sqlite:///{tmp_path / 'pool.db'}"
+    pool = Pool.from_url(url)
+    pool.upgrade()
+    run_id = pool.create_run("cluttered", "ddpgfd", {})
+    proc = learner(url, run_id, tmp_path / "ckpt", tmp_path)
+    wait_for(lambda: own(pool, run_id)[0] >= 30, "30 stored steps", proc)
+    proc.send_signal(signal.SIGTERM)
+    out = proc.communicate(timeout=TIMEOUT_S)[1]
+    assert proc.returncode == 0, out
+    run = pool.get_run(run_id)
+    stored, _ = own(pool, run_id)
+    assert run["status"] == "stopped" and run["step"] == stored < STEPS
+    assert pool.checkpoints(run_id)[-1]["step"] == stored  # pending steps were written first
+    assert all(e["outcome"] for e in pool.recent_episodes(100) if e["run_id"] == run_id)
+    pool.close()
