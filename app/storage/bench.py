@@ -2,9 +2,9 @@
 
 On SQLite (a temporary file, WAL) and PostgreSQL (a throwaway schema), with the same random
 rows for every variant:
-- batched ingest through ``Pool.append_steps`` (validation, ordering lock, episode counters)
-  against a bare DB-API ``executemany`` of the same rows into the same table (each batch
-  turned into tuples of bytes and committed, nothing else);
+- batched ingest through ``Pool.append_steps`` from numpy arrays (validation, encoding,
+  ordering lock, episode counters) against a bare DB-API ``executemany`` of the same rows
+  into the same table, from tuples built before the clock starts (one commit per batch);
 - tailing through ``Pool.read_transitions`` (decoded to numpy) against a bare chunked
   ``SELECT`` of the same rows that only fetches the driver's tuples.
 Variants alternate round by round on the shared, noisy machine, and the best round counts.
@@ -166,9 +166,11 @@ def _measure(
         )  # fmt: skip
         for r in range(config.rounds):
             start = r * per_round
-            for name, ingest_fn in (("pool", _pool_ingest), ("bare", _bare_ingest)):
-                elapsed, _ = _timed(ingest_fn, pool, data, start, per_round, config, progress)
-                ingest[name] = max(ingest[name], per_round / elapsed)
+            elapsed, _ = _timed(_pool_ingest, pool, data, start, per_round, config, progress)
+            ingest["pool"] = max(ingest["pool"], per_round / elapsed)
+            tuples = _bare_tuples(pool, data, start, per_round, config)
+            elapsed, _ = _timed(_bare_ingest, pool, tuples, progress)
+            ingest["bare"] = max(ingest["bare"], per_round / elapsed)
         progress.close()
         stored = pool.max_transition_id()
         tail = {"pool": 0.0, "bare": 0.0}
@@ -214,35 +216,39 @@ def _pool_ingest(
     pool.end_episode(episode, "timeout")
 
 
-def _bare_ingest(
-    pool: Pool, data: _Rows, start: int, n: int, config: StoreBenchConfig, progress
-) -> None:
+def _bare_tuples(pool: Pool, data: _Rows, start: int, n: int, config: StoreBenchConfig):
+    """The round's rows as driver tuples, built before the clock starts: the baseline is the
+    driver's own insert cost and nothing else."""
+    episode = _episode(pool)  # one bare episode per round: steps continue from 0 within it
+    batches = []
+    for k, offset in enumerate(range(start, start + n, config.batch)):
+        obs, actions, rewards, next_obs, terminated, truncated = data.batch(offset, config.batch)
+        batches.append([
+            (episode, k * config.batch + i, o.tobytes(), a.tobytes(), float(r), no.tobytes(),
+             bool(te), bool(tr))
+            for i, (o, a, r, no, te, tr) in enumerate(
+                zip(obs, actions, rewards, next_obs, terminated, truncated, strict=True)
+            )
+        ])  # fmt: skip
+    return batches
+
+
+def _bare_ingest(pool: Pool, batches: list[list[tuple]], progress) -> None:
     marker = "?" if pool.engine.dialect.name == "sqlite" else "%s"
     sql = (
         "INSERT INTO transitions (episode_id, step, obs, action, reward, next_obs, terminated, "
         f"truncated) VALUES ({', '.join([marker] * 8)})"
     )
-    episode = _episode(pool)  # one bare episode per round: steps continue from 0 within it
     with pool.engine.connect() as conn:
         raw = conn.connection.driver_connection
-        for k, offset in enumerate(range(start, start + n, config.batch)):
-            obs, actions, rewards, next_obs, terminated, truncated = data.batch(
-                offset, config.batch
-            )
-            tuples = [
-                (episode, k * config.batch + i, o.tobytes(), a.tobytes(), float(r), no.tobytes(),
-                 bool(te), bool(tr))
-                for i, (o, a, r, no, te, tr) in enumerate(
-                    zip(obs, actions, rewards, next_obs, terminated, truncated, strict=True)
-                )
-            ]  # fmt: skip
+        for tuples in batches:
             cursor = raw.cursor()
             if pool.engine.dialect.name == "sqlite":
                 cursor.execute("BEGIN IMMEDIATE")
             cursor.executemany(sql, tuples)
             raw.commit()
             cursor.close()
-            progress.update(config.batch)
+            progress.update(len(tuples))
 
 
 def _pool_tail(pool: Pool, chunk: int) -> int:

@@ -18,10 +18,10 @@ from collections.abc import Iterable, Iterator
 import numpy as np
 from sqlalchemy import Connection, func, insert, select, update
 
-from app.game.layout import ACT_DIM, OBS_DIM
 from app.storage import validation
 from app.storage.base import EPISODES, PLAYERS, RUNS, TRANSITIONS, max_len, now, require, utc
 from app.storage.base import PoolConfig as PoolConfig
+from app.storage.ingest import encode, insert_transitions
 from app.storage.models import OUTCOMES, SOURCES
 from app.storage.records import (
     EpisodeSummary,
@@ -161,38 +161,14 @@ class Pool(StatsQueries, RunRecords):
         that is unknown, ended, or already past its terminal step.
         """
         batch = validation.steps(obs, actions, rewards, next_obs, terminated, truncated)
-        n = len(batch)
+        n, rows = len(batch), encode(batch)
         with self._writer.begin(ordered=True) as conn:
             first_step = _open_episode(conn, episode_id)["steps"]
             if first_step > 0 and n:
                 _refuse_after_terminal(conn, episode_id, first_step - 1)
             if not n:
                 return 0
-            obs_b = batch.obs.tobytes()
-            next_b = batch.next_obs.tobytes()
-            act_b = batch.actions.tobytes()
-            o, a = OBS_DIM * 4, ACT_DIM * 4
-            rows = [
-                {
-                    "episode_id": episode_id,
-                    "step": first_step + i,
-                    "obs": obs_b[i * o : (i + 1) * o],
-                    "action": act_b[i * a : (i + 1) * a],
-                    "reward": reward,
-                    "next_obs": next_b[i * o : (i + 1) * o],
-                    "terminated": term,
-                    "truncated": trunc,
-                }
-                for i, (reward, term, trunc) in enumerate(
-                    zip(
-                        batch.rewards.tolist(),
-                        batch.terminated.tolist(),
-                        batch.truncated.tolist(),
-                        strict=True,
-                    )
-                )
-            ]
-            conn.execute(insert(TRANSITIONS), rows)
+            insert_transitions(conn, episode_id, first_step, rows)
             conn.execute(
                 update(EPISODES)
                 .where(EPISODES.c.id == episode_id)
