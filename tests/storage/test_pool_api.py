@@ -252,3 +252,27 @@ def test_urls_that_cannot_work_are_refused_and_bare_postgresql_uses_psycopg():
     engine = make_engine("postgresql://nobody@127.0.0.1:1/none")
     assert engine.dialect.driver == "psycopg"
     engine.dispose()
+
+
+def test_last_seen_is_refreshed_by_token_look_ups(db_url):
+    from app.storage.pool import Pool, PoolConfig
+    from tests.storage.conftest import WORLDS
+
+    eager = Pool(db_url, worlds=WORLDS, config=PoolConfig(last_seen_resolution_s=0.0))
+    try:
+        eager.upgrade()
+        player = eager.create_player("ada")
+        seen = eager.player_by_token(player.token).last_seen_at
+        assert seen > player.created_at
+        assert eager.get_player(player.id).last_seen_at == seen
+    finally:
+        eager.close()
+
+
+def test_tailing_refuses_bad_filters(pool):
+    with pytest.raises(PoolError, match="sources must be one of"):
+        list(pool.read_transitions(sources=["robots"]))
+    with pytest.raises(PoolError, match="world must be one of"):
+        list(pool.read_transitions(world="moon"))
+    with pytest.raises(PoolError, match="after_id must be at least 0"):
+        list(pool.read_transitions(-1))
