@@ -13,6 +13,7 @@ Variants alternate round by round on the shared, noisy machine, and the best rou
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -86,6 +87,7 @@ def run_bench(args: argparse.Namespace) -> str:
     rows = args.store_rows or (base.quick_rows if args.quick else base.rows)
     config = StoreBenchConfig(rows=rows, batch=args.store_batch, rounds=args.store_rounds)
     data = _random_rows(config)
+    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
     lines: list[str] = []
     skipped: list[str] = []
     written = 0
@@ -100,7 +102,7 @@ def run_bench(args: argparse.Namespace) -> str:
                 continue
             written, rows_out = _measure(backend, url, data, config)
             lines += rows_out
-    return _report(config, written, lines, skipped)
+    return _report(config, written, lines, skipped, load)
 
 
 def _database(backend: str, pg_url: str):
@@ -301,12 +303,17 @@ def _row(
     )
 
 
-def _report(config: StoreBenchConfig, written: int, lines: list[str], skipped: list[str]) -> str:
+def _report(
+    config: StoreBenchConfig, written: int, lines: list[str], skipped: list[str], load: str
+) -> str:
     head = (
         f"Transition pool, in transitions/s: {written:,} random transitions per variant "
         f"(obs and next obs 28 float32, action 2 float32, reward, two flags), best of "
-        f"{config.rounds} alternating rounds. The pool API and its baseline ran on the same rows "
-        f"in the same run; the ratio is what the API's validation, ordering and decoding cost.\n\n"
+        f"{config.rounds} alternating rounds (load average at the start: {load}). The pool API "
+        "and its baseline ran on the same rows in the same run; the ratio is what the API's "
+        "validation, encoding, ordering and decoding cost. Ingest baseline: DB-API "
+        "`executemany` of tuples built before timing, one commit per batch. Tail baseline: "
+        "DB-API `SELECT` of the same rows in the same chunks, tuples fetched, not decoded.\n\n"
         "| database | figure | pool API | baseline | baseline | pool / baseline | target | met |\n"
         "|---|---|---:|---|---:|---:|---|---|\n"
     )
