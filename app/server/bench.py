@@ -93,11 +93,13 @@ class ServerProcess:
             NAVCOACH_OPERATOR_TOKEN="bench-operator-token",
         )
         command = [sys.executable, "-m", "app.cli", "serve", "--port", str(port)]
+        self.log_path = Path(self._dir.name) / "server.log"
+        self._log = self.log_path.open("w")
         self.proc = subprocess.Popen(
             [*command, "--log-level", "warning"],
             env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
         )
         deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:
@@ -111,12 +113,17 @@ class ServerProcess:
         self.stop()
         raise RuntimeError("the server did not answer /api/health in time")
 
+    def log_tail(self, lines: int = 30) -> str:
+        self._log.flush()
+        return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+
     def stop(self) -> None:
         self.proc.terminate()
         try:
             self.proc.wait(timeout=20)
         except subprocess.TimeoutExpired:
             self.proc.kill()
+        self._log.close()
         self._dir.cleanup()
 
 

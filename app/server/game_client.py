@@ -17,6 +17,9 @@ import numpy as np
 import websockets
 
 RECV_TIMEOUT_S = 10.0
+RESEND_S = 0.15
+"""Like the game page while a key is held, an unanswered input is repeated this often (the
+server forgets inputs older than 0.3 s, so a lost or late one must not stall the client)."""
 
 
 class GameRefused(RuntimeError):
@@ -170,11 +173,18 @@ class GameClient:
                 self.mission = message
 
     async def step(self, v: float, w: float) -> dict:
-        """Send one input and wait for the state that applied it."""
-        seq = await self.send_input(v, w)
+        """Send one input (repeated until answered) and wait for the state that applied it."""
+        first = await self.send_input(v, w)
+        deadline = time.monotonic() + RECV_TIMEOUT_S
         while True:
-            state = await self.expect("state")
-            if state.get("ack") is not None and state["ack"] >= seq:
+            try:
+                state = await self.expect("state", timeout=RESEND_S)
+            except TimeoutError:
+                if time.monotonic() > deadline:
+                    raise
+                await self.send_input(v, w)
+                continue
+            if state.get("ack") is not None and state["ack"] >= first:
                 received = time.time()
                 sent = self.sent_at.pop(state["ack"], received)
                 self.records.append(StepRecord(sent, float(state["due"]), received))

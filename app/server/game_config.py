@@ -14,6 +14,9 @@ class GameServerConfig:
     world_processes: int | None = None
     """Worker processes that step the worlds (one tick thread each); None: one per core,
     0: step them inside the server process (tests, tiny machines)."""
+    gil_switch_interval_s: float = 0.0005
+    """The server's threads (tick lanes, viser, the event loop) hand the GIL over this often;
+    Python's 5 ms default lets a busy viser thread delay each world step by that much."""
     input_timeout_s: float = 0.3
     """A session with no fresh control message for this long stops stepping (robot halts)."""
     tick_resolution_s: float = 0.004

@@ -34,7 +34,7 @@ from app.game.layout import ACTION_HIGH, ACTION_LOW
 from app.server.game_config import GAME, GameServerConfig
 from app.server.game_protocol import Input
 from app.server.game_recorder import EpisodeRecorder, StepWriter
-from app.server.game_worlds import WorldWorker
+from app.server.game_worlds import WorldError, WorldWorker
 
 log = logging.getLogger("navcoach.server.sessions")
 
@@ -77,6 +77,16 @@ class Mission:
 
 def _floats(values: Any, digits: int = 5) -> list[float]:
     return [round(float(x), digits) for x in np.asarray(values).ravel()]
+
+
+@dataclass(frozen=True)
+class PlannedStep:
+    """A step a session wants taken: the action, the input it came from (None when the AI
+    drives) and the monotonic time it fell due."""
+
+    action: np.ndarray
+    applied: Input | None
+    due: float
 
 
 class GameSession:
@@ -154,26 +164,33 @@ class GameSession:
     def start(self) -> None:
         self._new_mission()
 
-    def tick(self, now: float) -> None:
+    def plan(self, now: float) -> PlannedStep | None:
+        """Run queued commands; return the step to take now, if one is due (tick thread)."""
         while self._commands:
             name, payload = self._commands.popleft()
             self._run_command(name, payload, now)
         if self.closed or self.mission is None or self.mission.outcome is not None:
-            return
+            return None
         if self._actor is not None and self._input_at > self._actor_since:
             self._switch_driver(None, "you have the wheel", now)
-        if not self._driving(now):
-            return
+        applied = self._input  # read once: the websocket thread may clear it meanwhile
+        if self._actor is None and (
+            applied is None or now - self._input_at > self._config.input_timeout_s
+        ):
+            return None
         if now - self._next_due > self._config.max_lag_steps * self._dt:
             self._next_due = now
-        if now >= self._next_due:
-            self._step(now)
-            self._next_due += self._dt
-
-    def _driving(self, now: float) -> bool:
+        if now < self._next_due:
+            return None
+        due = self._next_due
+        self._next_due += self._dt
         if self._actor is not None:
-            return True
-        return self._input is not None and now - self._input_at <= self._config.input_timeout_s
+            assert self.obs is not None
+            raw, applied = self._actor.act(self.obs), None
+        else:
+            raw = (applied.v, applied.w)
+        action = np.clip(np.asarray(raw, dtype=np.float32), ACTION_LOW, ACTION_HIGH)
+        return PlannedStep(action, applied, due)
 
     def _run_command(self, name: str, payload: Any, now: float) -> None:
         if name == "new_mission":
@@ -237,22 +254,17 @@ class GameSession:
             }
         )
 
-    def _step(self, now: float) -> None:
+    def apply(self, planned: PlannedStep, result: tuple, scene_state: dict, now: float) -> None:
+        """Score, store, draw and report a step the env has taken (tick thread)."""
         mission, recorder, obs = self.mission, self._recorder, self.obs
         assert mission is not None and recorder is not None and obs is not None
-        applied = self._input
-        if self._actor is not None:
-            raw = self._actor.act(obs)
-        else:
-            assert applied is not None
-            raw = (applied.v, applied.w)
-        action = np.clip(np.asarray(raw, dtype=np.float32), ACTION_LOW, ACTION_HIGH)
-        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        action, applied = planned.action, planned.applied
+        next_obs, reward, terminated, truncated, info = result
         recorder.add(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
         self.obs = next_obs
         mission.steps += 1
         mission.total_return += float(reward)
-        self.scene_state = self.env.scene_state()
+        self.scene_state = scene_state
         for view in self._views_snapshot():
             view.update(self.scene_state)
         outcome = info.get("outcome")
@@ -273,9 +285,9 @@ class GameSession:
                 "min_range": round(float(info["min_range"]), 4),
                 "mode": self.mode,
                 "outcome": outcome,
-                "ack": None if applied is None or self._actor is not None else applied.seq,
-                "t": None if applied is None or self._actor is not None else applied.t,
-                "due": time.time() - (now - self._next_due),
+                "ack": None if applied is None else applied.seq,
+                "t": None if applied is None else applied.t,
+                "due": time.time() - (time.monotonic() - planned.due),
             }
         )
         if outcome is not None:
@@ -355,6 +367,17 @@ class Lane:
         with self._lock:
             return len(self.sessions)
 
+    def stats(self) -> dict:
+        """Sessions and recent pass times (ms) of this lane, for the capacity endpoint."""
+        times = np.array(self.tick_times) * 1000 if self.tick_times else np.zeros(1)
+        return {
+            "sessions": len(self),
+            "worker_pid": None if self.worker is None else self.worker.process.pid,
+            "pass_ms_p50": round(float(np.percentile(times, 50)), 2),
+            "pass_ms_p95": round(float(np.percentile(times, 95)), 2),
+            "pass_ms_max": round(float(times.max()), 2),
+        }
+
     def make_env(self, world: str):
         if self.worker is not None:
             return self.worker.make_env(world, self._manager.env_config)
@@ -370,13 +393,18 @@ class Lane:
             started = time.monotonic()
             with self._lock:
                 sessions = list(self.sessions.values())
+            planned = []
             for session in sessions:
-                try:
-                    session.tick(time.monotonic())
-                except Exception:
-                    log.exception("session %s failed; closing it", session.id)
-                    session.emit({"type": "error", "code": "internal", "message": "game error"})
-                    session.closed = True
+                step = self._guard(session, session.plan, started)
+                if step is not None:
+                    planned.append((session, step))
+            for (session, step), outcome in zip(planned, self._take(planned), strict=True):
+                ok, result = outcome
+                if not ok:
+                    self._fail(session, result)
+                    continue
+                self._guard(session, session.apply, step, *result, started)
+            for session in sessions:
                 if session.closed:
                     with self._lock:
                         self.sessions.pop(session.id, None)
@@ -384,6 +412,35 @@ class Lane:
             elapsed = time.monotonic() - started
             self.tick_times.append(elapsed)
             time.sleep(max(0.0, resolution - elapsed))
+
+    def _take(self, planned: list) -> list[tuple[bool, Any]]:
+        """Step every due world: in one round trip to the worker, or here, one by one."""
+        if not planned:
+            return []
+        if self.worker is not None:
+            try:
+                return self.worker.step_many([(s.env.env_id, step.action) for s, step in planned])
+            except (WorldError, OSError, EOFError) as exc:  # the worker itself is gone
+                return [(False, f"world worker failed: {exc}")] * len(planned)
+        outcomes = []
+        for session, step in planned:
+            try:
+                outcomes.append((True, (session.env.step(step.action), session.env.scene_state())))
+            except Exception as exc:
+                outcomes.append((False, f"{type(exc).__name__}: {exc}"))
+        return outcomes
+
+    def _guard(self, session: GameSession, method: Callable, *args: Any) -> Any:
+        try:
+            return method(*args)
+        except Exception as exc:
+            self._fail(session, exc)
+            return None
+
+    def _fail(self, session: GameSession, error: object) -> None:
+        log.error("session %s failed (%s); closing it", session.id, error)
+        session.emit({"type": "error", "code": "internal", "message": "game error"})
+        session.command("close")
 
     def stop(self) -> None:
         self._stop.set()

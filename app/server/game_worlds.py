@@ -40,6 +40,14 @@ def _worker_main(conn) -> None:
                 result = (envs[env_id].step(*args), envs[env_id].scene_state())
             elif op == "reset":
                 result = (envs[env_id].reset(**args[0]), envs[env_id].scene_state())
+            elif op == "step_many":
+                result = []
+                for item_id, action in args[0]:
+                    try:
+                        env = envs[item_id]
+                        result.append((True, (env.step(action), env.scene_state())))
+                    except Exception as exc:
+                        result.append((False, f"{type(exc).__name__}: {exc}"))
             elif op == "close":
                 envs.pop(env_id).close()
                 result = None
@@ -62,7 +70,7 @@ class WorldWorker:
         self.process.start()
         child.close()
         self._lock = threading.Lock()
-        self._ids = count()
+        self.env_ids = count()
 
     def call(self, env_id: int, op: str, *args: Any) -> Any:
         with self._lock:
@@ -72,8 +80,13 @@ class WorldWorker:
             raise WorldError(result)
         return result
 
+    def step_many(self, items: list[tuple[int, Any]]) -> list[tuple[bool, Any]]:
+        """Step several envs in one round trip: [(env_id, action)] -> [(ok, (step result,
+        scene state) or error message)]; one env's failure does not stop the others."""
+        return self.call(-1, "step_many", items)
+
     def make_env(self, world: str, config: EnvConfig) -> RemoteEnv:
-        return RemoteEnv(self, next(self._ids), world, config)
+        return RemoteEnv(self, next(self.env_ids), world, config)
 
     def close(self) -> None:
         self._conn.close()
@@ -87,16 +100,16 @@ class RemoteEnv:
 
     def __init__(self, worker: WorldWorker, env_id: int, world: str, config: EnvConfig) -> None:
         self._worker = worker
-        self._id = env_id
+        self.env_id = env_id
         self.world_name, self.config, self._static = worker.call(env_id, "make", world, config)
         self._state: dict = {}
 
     def reset(self, **kwargs: Any):
-        result, self._state = self._worker.call(self._id, "reset", kwargs)
+        result, self._state = self._worker.call(self.env_id, "reset", kwargs)
         return result
 
     def step(self, action):
-        result, self._state = self._worker.call(self._id, "step", action)
+        result, self._state = self._worker.call(self.env_id, "step", action)
         return result
 
     def scene_static(self) -> dict:
@@ -106,4 +119,4 @@ class RemoteEnv:
         return self._state
 
     def close(self) -> None:
-        self._worker.call(self._id, "close")
+        self._worker.call(self.env_id, "close")

@@ -40,6 +40,8 @@ class Palette:
 PALETTE = Palette()
 ROBOT_HEIGHT = 0.19
 RAY_THICKNESS = 0.012
+DRAW_IDLE_S = 0.5
+"""The drawing thread sleeps this long at most when no view changed."""
 
 
 def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
@@ -47,15 +49,27 @@ def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
 
 
 class RobotView:
-    """One viser client's drawing of one session; ``reset``/``update`` come from the tick
-    thread (viser handles queue their messages thread-safely)."""
+    """One viser client's drawing of one session.
+
+    ``reset``/``update`` come from a tick lane and only note the newest state; the hub's
+    drawing thread calls ``draw``. A lane never waits on viser this way (viser's queues take
+    locks its own event loop holds while it sends), and a view that falls behind skips
+    straight to the newest pose instead of queueing stale ones.
+    """
 
     def __init__(
-        self, client: viser.ClientHandle, static: dict, config: GameServerConfig = GAME
+        self,
+        client: viser.ClientHandle,
+        static: dict,
+        mark_dirty: Callable[[RobotView], None],
+        config: GameServerConfig = GAME,
     ) -> None:
         self.client = client
         self._config = config
+        self._mark_dirty = mark_dirty
         self._lock = threading.Lock()
+        self._latest: dict | None = None
+        self._goal_changed = False
         scene = client.scene
         scene.set_up_direction("+z")
         self._draw_world(scene, static)
@@ -111,13 +125,25 @@ class RobotView:
                 )
 
     def reset(self, state: dict) -> None:
-        goal = state["goal"]
         with self._lock:
-            self._goal.radius = float(state["goal_radius"])
-            self._goal.position = (float(goal[0]), float(goal[1]), 0.25)
-        self.update(state)
+            self._latest, self._goal_changed = state, True
+        self._mark_dirty(self)
 
     def update(self, state: dict) -> None:
+        with self._lock:
+            self._latest = state
+        self._mark_dirty(self)
+
+    def draw(self) -> None:
+        with self._lock:
+            state, goal_changed = self._latest, self._goal_changed
+            self._goal_changed = False
+        if state is None:
+            return
+        if goal_changed:
+            goal = state["goal"]
+            self._goal.radius = float(state["goal_radius"])
+            self._goal.position = (float(goal[0]), float(goal[1]), 0.25)
         x, y, yaw = (float(v) for v in state["pose"])
         rays = state["rays"]
         points = np.stack(
@@ -130,7 +156,7 @@ class RobotView:
         ).repeat(2, axis=1)
         camera = self.client.camera
         behind = self._config.camera_distance
-        with self._lock, self.client.atomic():
+        with self.client.atomic():
             self._robot.position = (x, y, 0.0)
             self._robot.wxyz = yaw_wxyz(yaw)
             if self._rays is None:
@@ -160,6 +186,28 @@ class ViserHub:
         self.server.on_client_disconnect(self._disconnect)
         self._views: dict[int, tuple[object, RobotView]] = {}
         self._lock = threading.Lock()
+        self._dirty: dict[int, RobotView] = {}
+        self._wake = threading.Event()
+        self._stopped = threading.Event()
+        self._drawer = threading.Thread(target=self._draw_loop, name="navcoach-views", daemon=True)
+        self._drawer.start()
+
+    def _mark_dirty(self, view: RobotView) -> None:
+        with self._lock:
+            self._dirty[id(view)] = view
+        self._wake.set()
+
+    def _draw_loop(self) -> None:
+        while not self._stopped.is_set():
+            self._wake.wait(timeout=DRAW_IDLE_S)
+            self._wake.clear()
+            with self._lock:
+                dirty, self._dirty = list(self._dirty.values()), {}
+            for view in dirty:
+                try:
+                    view.draw()
+                except Exception:  # a client that vanished mid-draw
+                    log.debug("drawing a view failed", exc_info=True)
 
     @property
     def upstream_url(self) -> str:
@@ -180,7 +228,7 @@ class ViserHub:
         if session is None:
             log.warning("viser client %s has no game session; ignoring it", client.client_id)
             return
-        view = RobotView(client, session.static_scene)
+        view = RobotView(client, session.static_scene, self._mark_dirty)
         with self._lock:
             self._views[client.client_id] = (session, view)
         session.attach_view(view)
@@ -193,4 +241,7 @@ class ViserHub:
             session.detach_view(view)
 
     def stop(self) -> None:
+        self._stopped.set()
+        self._wake.set()
+        self._drawer.join(timeout=5)
         self.server.stop()

@@ -11,6 +11,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import sys
 
 from fastapi import APIRouter, FastAPI, Request, WebSocket
 from fastapi.responses import FileResponse
@@ -58,13 +59,15 @@ def _make_env(world: str):
 
 async def startup(app: FastAPI) -> None:
     settings = app.state.settings
+    config = getattr(app.state, "game_config", GAME)
+    sys.setswitchinterval(config.gil_switch_interval_s)
     manager = SessionManager(
         app.state.pool,
         max_players=settings.max_players,
         sim_version=SIM_VERSION,
         env_config=ENV_CONFIG,
         local_env=lambda world: _make_env(world),
-        config=getattr(app.state, "game_config", GAME),
+        config=config,
     )
     app.state.sessions = manager
     app.state.viser = ViserHub(manager.get)
@@ -108,6 +111,7 @@ def capacity(request: Request) -> dict:
     return {
         "players": len(manager),
         "max_players": manager.max_players,
+        "lanes": [lane.stats() for lane in manager.lanes],
         "writer": manager.writer.stats.as_dict(),
     }
 
