@@ -10,11 +10,11 @@ node ``i`` are row ``i`` of ``tree.reshape(-1, 2)`` and one gather fetches both.
 always recomputed as the sum of their children (never patched by deltas), so rounding errors
 do not accumulate and duplicate indices in one update need no special care.
 
-Speed: the top ``DENSE_LEVELS`` levels (4096 nodes) are not walked node by node. A search
-starts with one cumulative sum over that level and a ``searchsorted`` for the whole batch,
-then descends the remaining levels; an update walks the lower levels for the touched leaves
-and then recomputes the small top part whole. At a million leaves that halves the Python-level
-work of a plain 20-level walk (``navcoach bench learner`` measures it).
+Speed: the tree is kept only from level ``DENSE_LEVELS`` (4096 nodes) down: a forest of 4096
+sum trees. A search starts with one cumulative sum over those roots and a ``searchsorted`` for
+the whole batch, then descends the remaining levels; an update walks only those lower levels.
+At a million leaves that is 8 vectorised steps instead of 20 (``navcoach bench learner``
+measures it); the nodes above that level are never needed and stay zero.
 """
 
 from __future__ import annotations
@@ -37,7 +37,11 @@ class SumTree:
 
     @property
     def total(self) -> float:
-        return float(self.tree[1])
+        return float(self._roots().sum())
+
+    def _roots(self) -> np.ndarray:
+        lo = 1 << self._top
+        return self.tree[lo : 2 * lo]
 
     def get(self, indices: np.ndarray) -> np.ndarray:
         """The leaf values at ``indices``."""
@@ -67,9 +71,6 @@ class SumTree:
             node >>= 1
             children = pairs.take(node, axis=0)
             tree[node] = children[:, 0] + children[:, 1]
-        for level in range(self._top - 1, -1, -1):
-            lo = 1 << level
-            np.add(tree[2 * lo : 4 * lo : 2], tree[2 * lo + 1 : 4 * lo : 2], out=tree[lo : 2 * lo])
 
     def find(self, prefix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For each u, the leaf j with cumsum(leaves)[j - 1] <= u < cumsum(leaves)[j], and
@@ -78,10 +79,13 @@ class SumTree:
         Values outside [0, total) are clipped into it, and a leaf of value 0 is never
         returned while the tree holds any positive value (rounding cannot land on one).
         """
-        u = np.asarray(prefix, dtype=np.float64).ravel()
-        lo = 1 << self._top
-        level = self.tree[lo : 2 * lo]
-        csum = np.cumsum(level)
+        level = self._roots()
+        return self._find(np.asarray(prefix, dtype=np.float64).ravel(), level, np.cumsum(level))
+
+    def _find(
+        self, u: np.ndarray, level: np.ndarray, csum: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        lo = level.size
         j = np.minimum(np.searchsorted(csum, u, side="right"), lo - 1)
         u = np.maximum(u - (csum[j] - level[j]), 0.0)
         node = j + lo
@@ -108,8 +112,10 @@ class SumTree:
     def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Stratified proportional sampling, one uniform draw in each of B equal segments;
         returns (leaf indices, leaf values)."""
-        total = self.tree[1]
+        level = self._roots()
+        csum = np.cumsum(level)
+        total = csum[-1]
         if total <= 0:
             raise ValueError("cannot sample from an empty sum tree (total priority is 0)")
         u = (np.arange(batch_size) + rng.random(batch_size)) * (total / batch_size)
-        return self.find(u)
+        return self._find(u, level, csum)

@@ -46,9 +46,9 @@ def test_batched_updates_with_duplicates_keep_every_sum_exact():
         for i, v in zip(idx, vals, strict=True):
             leaves[i] = v
         assert np.allclose(tree.get(np.arange(capacity)), leaves)
-    # every internal node equals the sum of its children
+    # every kept internal node (from the dense level down) equals the sum of its children
     t = tree.tree
-    internal = np.arange(1, tree.size)
+    internal = np.arange(1 << tree._top, tree.size)
     assert np.allclose(t[internal], t[2 * internal] + t[2 * internal + 1])
     assert tree.total == pytest.approx(leaves.sum())
     u = rng.uniform(0, leaves.sum(), 500)
