@@ -26,13 +26,15 @@ from pathlib import Path
 from app.learner.config import PRESETS as LEARNER_PRESETS
 from app.server.errors import BadRequest
 from app.settings import ENV_PREFIX, Settings
-from app.storage.models import DEMO_SOURCES
+from app.storage.models import DEMO_SOURCES, RunRow
 
 log = logging.getLogger(__name__)
 
 PRESETS = tuple(sorted(LEARNER_PRESETS))
 ACTIVE = ("starting", "running")
 ENDED = ("finished", "stopped", "failed")
+MESSAGE_LIMIT = RunRow.__table__.c.message.type.length
+"""Longest run message the pool keeps (it cuts longer ones at the end)."""
 MAX_STEPS = 10_000_000
 """Largest step budget a request may ask for."""
 
@@ -53,8 +55,9 @@ class SupervisorConfig:
     """A heartbeat older than this counts as stale (used for runs this host cannot check)."""
     stop_grace_s: float = 15.0
     """Time between SIGTERM and SIGKILL when the operator stops a run."""
-    log_tail_chars: int = 1500
-    """How much of a dead learner's log goes into the failure reason."""
+    log_tail_chars: int = 400
+    """How much of a dead learner's log goes into the failure reason (cut further to fit the
+    run's message column, so the end of the log, where the error is, always shows)."""
     max_steps: int = MAX_STEPS
     learner_args: tuple[str, ...] = ()
     """Extra arguments for every learner this server starts, e.g. ("--set", "hidden=64")."""
@@ -294,8 +297,10 @@ class Supervisor:
         )
         if returncode == 0:
             reason += " without reporting that it finished"
-        tail = read_tail(child.log_path, self.config.log_tail_chars) if child.log_path else ""
-        self._fail(run_id, f"{reason}; last output:\n{tail}" if tail else reason)
+        prefix = f"{reason}; last output:\n"
+        room = min(self.config.log_tail_chars, MESSAGE_LIMIT - len(prefix))
+        tail = read_tail(child.log_path, room)[-room:] if child.log_path else ""
+        self._fail(run_id, prefix + tail if tail else reason)
 
     def _fail(self, run_id: int, reason: str) -> None:
         log.warning("run %d failed: %s", run_id, reason.splitlines()[0])

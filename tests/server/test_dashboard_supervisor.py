@@ -30,6 +30,7 @@ pool.add_metrics(run_id, 1, {"reward": 1.0})
 if mode == "finish":
     pool.heartbeat(run_id, "finished", step=1, message="done")
 elif mode == "crash":
+    print("progress line\\n" * 500, file=sys.stderr)
     print("ValueError: the replay buffer is on fire", file=sys.stderr)
     sys.exit(3)
 elif mode == "quiet":
@@ -98,7 +99,7 @@ def test_a_crash_is_failed_with_exit_code_and_log_tail(make_supervisor, pool):
     run = wait_for(lambda: ended(pool, run_id), TIMEOUT_S, "the run to end")
     assert run["status"] == "failed"
     assert "exited with code 3" in run["message"]
-    assert "replay buffer is on fire" in run["message"]
+    assert run["message"].rstrip().endswith("ValueError: the replay buffer is on fire")
 
 
 def test_exiting_without_a_final_status_is_a_failure(make_supervisor, pool):
