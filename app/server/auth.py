@@ -12,6 +12,7 @@ import hashlib
 import hmac
 import secrets
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
@@ -33,6 +34,8 @@ class HashConfig:
 
 
 HASH = HashConfig()
+RETRY_AFTER_S = 1
+"""What a client refused with 429 (a token check already running) is told to wait."""
 SCHEME = "scrypt"
 
 bearer = HTTPBearer(auto_error=False, description="The operator token (see the server console)")
@@ -57,22 +60,37 @@ def verify_token(token: str, stored: str) -> bool:
     return hmac.compare_digest(digest.hex(), digest_hex)
 
 
+class TooManyAttempts(RuntimeError):
+    """Another token is being checked right now; the caller should retry shortly."""
+
+
 class OperatorAuth:
-    """Checks bearer tokens against the stored hash; remembers tokens it has already verified
-    (by their SHA-256) so the dashboard's polling does not pay for scrypt on every request."""
+    """Checks bearer tokens against the stored hash.
+
+    Tokens already verified are remembered (by their SHA-256), so the operator's requests
+    pay for scrypt once. Unknown tokens are checked one at a time and a second one arriving
+    meanwhile is refused at once (HTTP 429): a flood of guesses then costs at most one core
+    and never ties up the server's worker threads.
+    """
 
     def __init__(self, stored_hash: str) -> None:
         self._stored = stored_hash
         self._known_good: set[str] = set()
+        self._verifying = threading.Lock()
 
     def check(self, token: str) -> bool:
         fingerprint = hashlib.sha256(token.encode()).hexdigest()
         if fingerprint in self._known_good:
             return True
-        if verify_token(token, self._stored):
+        if not self._verifying.acquire(blocking=False):
+            raise TooManyAttempts("another operator token is being checked; retry in a moment")
+        try:
+            good = verify_token(token, self._stored)
+        finally:
+            self._verifying.release()
+        if good:
             self._known_good.add(fingerprint)
-            return True
-        return False
+        return good
 
 
 class FileHashStore:
@@ -132,5 +150,11 @@ def require_operator(
             headers={"WWW-Authenticate": "Bearer"},
         )
     auth: OperatorAuth = request.app.state.operator_auth
-    if not auth.check(credentials.credentials):
+    try:
+        good = auth.check(credentials.credentials)
+    except TooManyAttempts as exc:
+        raise HTTPException(
+            status_code=429, detail=str(exc), headers={"Retry-After": str(RETRY_AFTER_S)}
+        ) from None
+    if not good:
         raise HTTPException(status_code=403, detail="operator token is not valid")

@@ -232,3 +232,15 @@ def test_openapi_docs_page_needs_no_cdn(api):
     assert {"/api/runs", "/api/models/latest", "/api/leaderboard/{world}"} <= set(spec["paths"])
     start = spec["paths"]["/api/runs"]["post"]
     assert start["security"] and "400" in start["responses"] and "422" not in start["responses"]
+
+
+def test_unknown_tokens_are_checked_one_at_a_time(api):
+    auth = api.app.state.operator_auth
+    assert api.get("/api/operator/check", headers=OPERATOR).is_success  # now remembered
+    with auth._verifying:  # a guess is being checked right now
+        busy = api.get("/api/operator/check", headers={"Authorization": "Bearer guess"})
+        assert busy.status_code == 429 and busy.headers["retry-after"] == "1"
+        assert api.get("/api/operator/check", headers=OPERATOR).is_success
+    assert (
+        api.get("/api/operator/check", headers={"Authorization": "Bearer guess"}).status_code == 403
+    )
