@@ -90,7 +90,7 @@ def _openapi_with_json_errors(app: FastAPI) -> dict:
             responses = operation.setdefault("responses", {})
             if responses.pop("422", None) is not None:
                 responses["400"] = {"description": "Bad parameters", **error}
-            responses["default"] = {"description": "Error (401/403/404/409/500)", **error}
+            responses["default"] = {"description": "Error (401/403/404/409/429/500)", **error}
     for name in ("HTTPValidationError", "ValidationError"):
         schemas.pop(name, None)
     app.openapi_schema = spec
