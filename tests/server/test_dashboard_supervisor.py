@@ -173,8 +173,8 @@ def test_runs_of_other_hosts_fail_only_when_their_heartbeat_is_stale(pool, tmp_p
     assert run["status"] == "failed" and "elsewhere" in run["message"]
 
 
-def test_killed_learner_through_the_api_while_the_server_keeps_serving(tmp_path, sqlite_url):
-    with running_app(settings_for(tmp_path, sqlite_url)) as api:
+def test_killed_learner_through_the_api_while_the_server_keeps_serving(tmp_path, db_url):
+    with running_app(settings_for(tmp_path, db_url)) as api:
         api.app.state.supervisor.command = stand_in("hang")
         start = {"world": "corridor", "preset": "ddpgfd", "steps": 50, "demo_sources": ["human"]}
         created = api.post("/api/runs", json=start, headers=OPERATOR)
