@@ -60,14 +60,23 @@ class ProcessSample:
     at: float
 
 
+def _tree(pid: int) -> list[int]:
+    """The server and its children (the world workers)."""
+    children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    return [pid, *(p for child in children for p in _tree(int(child)))]
+
+
 def sample(pid: int) -> ProcessSample:
-    stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    cpu = (int(stat[11]) + int(stat[12])) / CLK_TCK  # utime, stime
-    rss = next(
-        int(line.split()[1]) / 1024
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines()
-        if line.startswith("VmRSS:")
-    )
+    """CPU seconds and resident memory of the server's whole process tree."""
+    cpu = rss = 0.0
+    for member in _tree(pid):
+        try:
+            stat = Path(f"/proc/{member}/stat").read_text().rsplit(")", 1)[1].split()
+            status = Path(f"/proc/{member}/status").read_text().splitlines()
+        except FileNotFoundError:  # a child that just exited
+            continue
+        cpu += (int(stat[11]) + int(stat[12])) / CLK_TCK  # utime, stime
+        rss += next(int(line.split()[1]) / 1024 for line in status if line.startswith("VmRSS:"))
     return ProcessSample(cpu, rss, time.monotonic())
 
 
@@ -135,37 +144,37 @@ class PhaseResult:
     latency_ms: np.ndarray
     round_trip_ms: np.ndarray
     steps_seen: int
+    """Every state message the clients received, including steps the server took with a
+    still-fresh input while the client was slow to answer."""
     view_kb_s: float
     """3-D view traffic per player (viser frames through the relay)."""
     cpu_percent: float | None
     rss_mb: float | None
 
 
-async def _player(client: GameClient, stop_at: float) -> int:
-    """Play missions until ``stop_at``; returns the number of steps acknowledged."""
+async def _player(client: GameClient, stop_at: float) -> None:
+    """Play missions until ``stop_at``."""
     from app.game.demonstrator import ScriptedDemonstrator
 
     policy = ScriptedDemonstrator()
     policy.reset()
     obs = np.asarray(client.mission["obs"], dtype=np.float32)
-    steps = 0
     while time.monotonic() < stop_at:
         v, w = (float(x) for x in policy.act(obs))
         state = await client.step(v, w)
-        steps += 1
         obs = np.asarray(state["obs"], dtype=np.float32)
         if state["outcome"] is not None:
             await client.expect("episode_end")
             await client.next_mission()
             policy.reset()
             obs = np.asarray(client.mission["obs"], dtype=np.float32)
-    return steps
 
 
 async def _phase(url: str, seats: list[Seat], seconds: float, pid: int | None):
     clients = [seat.client for seat in seats]
     for client in clients:
         client.records.clear()
+    states_before = [client.states for client in clients]
     view_bytes = sum(seat.view.bytes for seat in seats)
     before = sample(pid) if pid else None
     started = time.monotonic()
@@ -173,13 +182,15 @@ async def _phase(url: str, seats: list[Seat], seconds: float, pid: int | None):
     tasks = [asyncio.create_task(_player(c, stop_at)) for c in clients]
     while not all(t.done() for t in tasks):
         await asyncio.wait(tasks, timeout=PROGRESS_EVERY_S)
-        done = sum(len(c.records) for c in clients)
+        done = sum(c.states for c in clients) - sum(states_before)
         print(
             f"  {len(clients)} players: {done} steps after {time.monotonic() - started:.0f} s",
             file=sys.stderr,
             flush=True,
         )
-    steps = [t.result() for t in tasks]
+    for task in tasks:
+        task.result()  # re-raise a client's failure
+    steps = [c.states - before for c, before in zip(clients, states_before, strict=True)]
     elapsed = time.monotonic() - started
     after = sample(pid) if pid else None
     records = [r for c in clients for r in c.records]
@@ -312,8 +323,12 @@ def _report(results: dict, stored: int | None, n: int, max_players_note: str) ->
         f"| player {n + 1} | - | {results['refusal']} | refused clearly | "
         f"{'yes' if 'refused at once' in results['refusal'] else 'no'} |"
     )
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     notes = [
         "",
+        f"Load average when the run ended: {load} (on {os.cpu_count()} cores shared with other "
+        "work; a figure that misses its target under such load says as much about the "
+        "neighbours as about the server).",
         f"Each phase ran {many.seconds:.0f} s; players are the scripted demonstrator joining as "
         "`scripted` drivers through `/ws/control`, all clients in the bench process on the same "
         "machine as the server (so they compete with it for the cores).",
@@ -339,6 +354,10 @@ def run_bench(args: argparse.Namespace) -> str:
         results = asyncio.run(_measure(args, url, server.proc.pid if server else None))
         seen = results["base"].steps_seen + results["many"].steps_seen
         stored = _stored_steps(server.database_url, seen) if server else None
+    except BaseException:
+        if server is not None:
+            print("server log (tail):\n" + server.log_tail(), file=sys.stderr)
+        raise
     finally:
         if server is not None:
             server.stop()

@@ -126,6 +126,8 @@ class GameClient:
     seq: int = 0
     sent_at: dict[int, float] = field(default_factory=dict)
     records: list[StepRecord] = field(default_factory=list)
+    states: int = 0
+    """State messages received: one per step the server took in this client's world."""
 
     async def connect(self) -> dict:
         self.socket = await websockets.connect(
@@ -158,6 +160,8 @@ class GameClient:
         except websockets.exceptions.ConnectionClosed as exc:
             raise GameRefused("closed", f"connection closed ({exc.rcvd})") from None
         message = json.loads(raw)
+        if message.get("type") == "state":
+            self.states += 1
         if message.get("type") == "error":
             raise GameRefused(message.get("code", "error"), message.get("message", ""))
         return message
