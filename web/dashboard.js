@@ -147,8 +147,11 @@ function showRuns(runs) {
       stop = el("button", "stop");
       stop.onclick = () => stopRun(run.id);
     }
+    const config = run.config || {};
+    const demos = config.demo_sources ? config.demo_sources.join("+") || "none" : "default";
     const tr = row(tbody, [
-      picker("A", run.id), picker("B", run.id), run.id, run.world, run.preset, status,
+      picker("A", run.id), picker("B", run.id), run.id, run.world, run.preset, config.seed, demos,
+      status,
       `${run.step ?? 0}${steps}`,
       silent ? `${beat} (silent for ${Math.round(run.heartbeat_age_s)} s)` : beat,
       message, stop,
@@ -203,7 +206,7 @@ async function showPlots() {
         });
       });
     }
-    drawChart(canvases[i], { title: chart.title, series });
+    drawChart(canvases[i], { title: chart.title, integerX: true, series });
   });
   const shown = ["A", "B"].filter((s) => selected[s] !== null).map((s) => `${s}: run ${selected[s]}`);
   document.getElementById("plot-state").textContent = shown.length
@@ -239,6 +242,18 @@ async function showCheckpoints() {
   }
 }
 
+function showLatestActor() {
+  const world = document.getElementById("world").value;
+  const links = document.getElementById("latest-actor");
+  const query = world ? `&world=${encodeURIComponent(world)}` : "";
+  links.replaceChildren(document.createTextNode(`newest actor${world ? ` of ${world}` : ""}: `));
+  for (const fmt of ["onnx", "torchscript", "state_dict"]) {
+    links.appendChild(el("a", fmt, { href: `/api/models/latest?format=${fmt}${query}` }));
+    links.appendChild(document.createTextNode(" "));
+  }
+  links.appendChild(el("a", "card", { href: `/api/models/latest/card?${query.slice(1)}` }));
+}
+
 // ---- pool -------------------------------------------------------------------------
 function showPool(stats) {
   document.getElementById("pool-summary").textContent =
@@ -265,6 +280,8 @@ async function loadWorlds() {
   const { worlds } = await api("/api/leaderboard");
   const select = document.getElementById("world");
   select.replaceChildren(...worlds.map((w) => el("option", w)));
+  select.onchange = showLatestActor;
+  showLatestActor();
 }
 
 let refreshing = false;

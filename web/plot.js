@@ -1,5 +1,5 @@
 // A small line-chart drawer for <canvas>, so the pages need no CDN and no build step.
-// drawChart(canvas, {title, series: [{label, color, points: [[x, y], ...]}]}) redraws the whole
+// drawChart(canvas, {title, integerX, series: [{label, color, points: [[x, y], ...]}]}) redraws the whole
 // chart; it records the number of drawn points and the series labels in canvas.dataset
 // (points, series) for tests and tools that read the page.
 "use strict";
@@ -92,7 +92,7 @@ function drawChart(canvas, chart) {
     ctx.textAlign = "right";
     ctx.fillText(niceNumber(y), m.left - 4, sy(y) + 4);
     ctx.textAlign = "center";
-    ctx.fillText(niceNumber(x), sx(x), m.top + plotH + 16);
+    ctx.fillText(niceNumber(chart.integerX ? Math.round(x) : x), sx(x), m.top + plotH + 16);
   }
   ctx.textAlign = "left";
   ctx.strokeStyle = PLOT.axis;

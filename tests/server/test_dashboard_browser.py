@@ -101,6 +101,9 @@ def test_dashboard_shows_live_overlaid_plots_of_two_runs(tmp_path):
         download = page.request.get(f"{base}{onnx}")
         assert download.status == 200 and "x-model-card" in download.headers
         assert "arrivals" in checkpoints.first.inner_text()
+        card = page.locator("#latest-actor a", has_text="card").get_attribute("href")
+        assert card == "/api/models/latest/card?world=cluttered"
+        assert page.request.get(f"{base}{card}").json()["world"] == "cluttered"
         page.locator("#pool-summary", has_text="transitions").wait_for(timeout=PAGE_TIMEOUT_MS)
         screenshot(page, "dashboard.png")
 
