@@ -8,7 +8,6 @@ buffers so that they travel with the weights into checkpoints and exports.
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from app.game.layout import ACT_DIM, ACTION_HIGH, ACTION_LOW, OBS_DIM
@@ -41,12 +40,18 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """Q(s, a): the state through three dense layers, the action joining the second one."""
+    """Q(s, a): the state through three dense layers, the action joining the second one.
+
+    The second layer takes ``[h, a]``; it is held as two matrices, ``merge_state`` (for h) and
+    ``merge_action`` (for a), whose sum is exactly ``Linear(hidden + act_dim)`` of the
+    concatenation. Split, the state's share can be computed once per update for two actions.
+    """
 
     def __init__(self, hidden: int = 500, obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM):
         super().__init__()
         self.state_in = nn.Linear(obs_dim, hidden)
-        self.merge = nn.Linear(hidden + act_dim, hidden)
+        self.merge_state = nn.Linear(hidden, hidden)
+        self.merge_action = nn.Linear(act_dim, hidden, bias=False)
         self.third = nn.Linear(hidden, hidden)
         self.q_out = nn.Linear(hidden, 1)
 
@@ -54,14 +59,11 @@ class Critic(nn.Module):
         return self.head(self.trunk(obs), action)
 
     def trunk(self, obs: torch.Tensor) -> torch.Tensor:
-        """The state's share of the merge layer, ``W_s relu(W_1 s + b_1) + b``: the same for
-        every action, so one update computes it once for the stored and the actor's action.
-        (``merge(cat(h, a)) == W_s h + W_a a + b``: the merge weight is split by columns.)"""
-        h = torch.relu(self.state_in(obs))
-        return F.linear(h, self.merge.weight[:, : h.shape[-1]], self.merge.bias)
+        """The state's share of the second layer: the same for every action."""
+        return self.merge_state(torch.relu(self.state_in(obs)))
 
     def head(self, trunk: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        z2 = trunk + F.linear(action, self.merge.weight[:, trunk.shape[-1] :])
+        z2 = trunk + self.merge_action(action)
         return self.q_out(torch.relu(self.third(torch.relu(z2)))).squeeze(-1)
 
     @torch.no_grad()
@@ -71,14 +73,13 @@ class Critic(nn.Module):
         """(Q(s, a), dQ(s, a)/da) per sample from a precomputed :meth:`trunk`, the gradient
         by a hand-written backward pass through the layers above the action.
 
-        Autograd would keep a graph and form the gradient of the merge layer's whole input;
-        here only the two action columns are multiplied out. Used for the actor's step (at
-        a = pi(s)); equals ``autograd.grad(Q.sum(), a)`` (tested).
+        Autograd would keep a graph and also differentiate the layers' other inputs; here
+        only what leads to the two action columns is multiplied out. Used for the actor's
+        step (at a = pi(s)); equals ``autograd.grad(Q.sum(), a)`` (tested).
         """
-        w_action = self.merge.weight[:, trunk.shape[-1] :]
-        z2 = trunk + F.linear(action, w_action)
+        z2 = trunk + self.merge_action(action)
         z3 = self.third(torch.relu(z2))
         q = self.q_out(torch.relu(z3)).squeeze(-1)
         d3 = self.q_out.weight.expand(z3.shape[0], -1) * (z3 > 0)
         d2 = (d3 @ self.third.weight) * (z2 > 0)
-        return q, d2 @ w_action
+        return q, d2 @ self.merge_action.weight

@@ -153,11 +153,15 @@ def test_state_dict_round_trip():
     assert b.updates == 1
 
 
-def test_split_merge_layer_equals_the_concatenated_one():
+def test_split_second_layer_equals_one_dense_layer_on_the_concatenation():
     critic = Critic(24)
     obs, a = torch.rand(9, 28), torch.rand(9, 2)
+    merge = torch.nn.Linear(26, 24)
+    with torch.no_grad():
+        merge.weight.copy_(torch.cat([critic.merge_state.weight, critic.merge_action.weight], 1))
+        merge.bias.copy_(critic.merge_state.bias)
     h = torch.relu(critic.state_in(obs))
-    h = torch.relu(critic.merge(torch.cat([h, a], dim=-1)))
+    h = torch.relu(merge(torch.cat([h, a], dim=-1)))
     expected = critic.q_out(torch.relu(critic.third(h))).squeeze(-1)
     np.testing.assert_allclose(
         critic(obs, a).detach().numpy(), expected.detach().numpy(), rtol=1e-5, atol=1e-6
