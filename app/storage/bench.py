@@ -45,7 +45,7 @@ class StoreBenchConfig:
     batches_per_episode: int = 10
     chunk: int = 50_000
     """Rows per tailing query (the learner's default)."""
-    rounds: int = 3
+    rounds: int = 5
     ingest_target: float = 20_000.0
     tail_target: float = 200_000.0
     """Targets (transitions/s) on SQLite; PostgreSQL has none (it is for sharing, not speed)."""
