@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import os
 import socket
 import subprocess
@@ -43,6 +44,8 @@ TARGET_P95_MS = 50.0
 START_TIMEOUT_S = 60.0
 DRAIN_TIMEOUT_S = 30.0
 PROGRESS_EVERY_S = 5.0
+SETTLE_S = 0.5
+"""Quiet time after releasing the keys before a bench player hangs up (input timeout 0.3 s)."""
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
@@ -144,8 +147,8 @@ class PhaseResult:
     latency_ms: np.ndarray
     round_trip_ms: np.ndarray
     steps_seen: int
-    """Every state message the clients received, including steps the server took with a
-    still-fresh input while the client was slow to answer."""
+    """State messages received during the phase: every step taken in the players' worlds,
+    including those the server took with a still-fresh input while a client was slow."""
     view_kb_s: float
     """3-D view traffic per player (viser frames through the relay)."""
     cpu_percent: float | None
@@ -220,6 +223,12 @@ class Seat:
     view: ViewWatcher
 
     async def close(self) -> None:
+        """Release the keys and take in the steps still in flight, so that every step the
+        server took is counted before the check against the database."""
+        await self.client.send({"type": "stop"})
+        with contextlib.suppress(TimeoutError):
+            while True:
+                await self.client.recv(timeout=SETTLE_S)
         await self.view.close()
         await self.client.close()
 
@@ -254,9 +263,15 @@ async def _measure(args: argparse.Namespace, url: str, pid: int | None) -> dict:
             await extra[0].close()
         except GameRefused as exc:
             refusal = f"player {n + 1} refused at once: `{exc}`"
-    for seat in crowd:
-        await seat.close()
-    return {"base": base, "many": many, "idle_rss": idle_rss, "refusal": refusal}
+    await asyncio.gather(*(seat.close() for seat in crowd))
+    played = sum(seat.client.states for seat in solo + crowd)
+    return {
+        "base": base,
+        "many": many,
+        "idle_rss": idle_rss,
+        "refusal": refusal,
+        "played": played,
+    }
 
 
 def _stored_steps(database_url: str, expected: int) -> int:
@@ -313,7 +328,7 @@ def _report(results: dict, stored: int | None, n: int, max_players_note: str) ->
             f"| server RSS, MB (per player above the idle {idle:.0f} MB) | {base.rss_mb:.0f} "
             f"({base.rss_mb - idle:.0f}) | {many.rss_mb:.0f} ({per_player_rss:.0f}) | - | - |",
         ]
-    seen = base.steps_seen + many.steps_seen
+    seen = results["played"]
     if stored is not None:
         rows.append(
             f"| steps stored / steps played | - | {stored} / {seen} | equal "
@@ -352,7 +367,7 @@ def run_bench(args: argparse.Namespace) -> str:
     url = args.serve_url or server.url
     try:
         results = asyncio.run(_measure(args, url, server.proc.pid if server else None))
-        seen = results["base"].steps_seen + results["many"].steps_seen
+        seen = results["played"]
         stored = _stored_steps(server.database_url, seen) if server else None
     except BaseException:
         if server is not None:

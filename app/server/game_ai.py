@@ -29,9 +29,14 @@ class ActorShelf:
             if path in self._loaded:
                 return self._loaded[path], self._describe(checkpoint)
             try:
+                import torch
+
                 from app.learner.policy import load_policy
             except ImportError:
                 return None, NO_ACTOR
+            # One actor step is a few small matrix products; torch's thread pool would
+            # only compete with the game's own threads for the cores.
+            torch.set_num_threads(1)
             if not Path(path).exists():
                 return None, f"the newest checkpoint is missing on this server ({path})"
             try:

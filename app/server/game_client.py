@@ -188,11 +188,14 @@ class GameClient:
                     raise
                 await self.send_input(v, w)
                 continue
-            if state.get("ack") is not None and state["ack"] >= first:
+            answered = state.get("ack") is not None and state["ack"] >= first
+            if answered:
                 received = time.time()
                 sent = self.sent_at.pop(state["ack"], received)
                 self.records.append(StepRecord(sent, float(state["due"]), received))
                 self.sent_at = {k: t for k, t in self.sent_at.items() if k > state["ack"]}
+            if answered or state["outcome"] is not None:
+                # an episode can end on a step still driven by an earlier input
                 return state
 
     async def play_episode(self, policy) -> dict:

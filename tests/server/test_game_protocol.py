@@ -194,3 +194,35 @@ def test_the_player_after_the_last_seat_is_refused_clearly(live):
 
     refused = asyncio.run(crowd())
     assert refused.code == "full" and f"holds {seats} players" in str(refused)
+
+
+@pytest.mark.slow
+def test_watch_the_latest_trained_actor(live, player, tmp_path):
+    from app.learner.networks import Actor
+    from app.learner.policy import model_card, save_actor
+
+    base, app = live
+    pool = app.state.pool
+    run_id = pool.create_run("cluttered", "ddpgfd", {})
+    path = tmp_path / "actor.pt"
+    save_actor(
+        path,
+        Actor(32),
+        model_card(hidden=32, world="cluttered", steps=10, run_id=run_id, preset="ddpgfd"),
+    )
+    pool.add_checkpoint(run_id, 10, str(path))
+
+    async def go():
+        client = GameClient(base, player["token"])
+        await client.connect()
+        await client.send({"type": "watch_ai"})
+        notice = await client.expect("notice")
+        states = [await client.expect("state") for _ in range(3)]
+        await client.close()
+        return notice, states
+
+    notice, states = asyncio.run(go())
+    assert f"run {run_id}" in notice["message"] and notice["mode"] == "agent"
+    assert [s["mode"] for s in states] == ["agent"] * 3
+    ended_episodes(pool, 1)
+    assert pool.episode_counts().get("agent") == 1
