@@ -38,6 +38,8 @@ class PoolConfig:
     last_seen_resolution_s: float = 60.0
     """``player_by_token`` writes last_seen at most this often, so a look-up is usually a read."""
     default_chunk_size: int = 50_000
+    foreign_idle_s: float = 600.0
+    """An open episode of another host counts as left over after this long without a step."""
 
 
 def now() -> dt.datetime:

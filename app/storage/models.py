@@ -110,6 +110,8 @@ class EpisodeRow(Base):
     """Sum of the stored rewards, kept in step with every appended batch."""
     steps: Mapped[int] = mapped_column(Integer, default=0)
     """Number of stored transitions; also the next step index."""
+    writer: Mapped[str | None] = mapped_column(String(200))
+    """``host:pid:session`` of the process that opened it: tells a leftover from a live game."""
     started_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
     last_step_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))
     ended_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True))

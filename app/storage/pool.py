@@ -18,7 +18,7 @@ from collections.abc import Iterable, Iterator
 import numpy as np
 from sqlalchemy import Connection, func, insert, select, update
 
-from app.storage import validation
+from app.storage import validation, writers
 from app.storage.base import EPISODES, PLAYERS, RUNS, TRANSITIONS, max_len, now, require, utc
 from app.storage.base import PoolConfig as PoolConfig
 from app.storage.ingest import encode, insert_transitions
@@ -139,6 +139,7 @@ class Pool(StatsQueries, RunRecords):
             "outcome": None,
             "total_return": 0.0,
             "steps": 0,
+            "writer": str(writers.current()),
             "started_at": now(),
         }
         if source == "human" and player_id is None:
@@ -206,20 +207,33 @@ class Pool(StatsQueries, RunRecords):
         )
 
     def abort_open_episodes(self, idle_for_s: float | None = None) -> int:
-        """Mark episodes left open (by a process that died) as ``aborted``; returns how many.
+        """Mark episodes left open by a process that died as ``aborted``; returns how many.
 
-        With one server on a SQLite file every open episode at start-up is a leftover. Where
-        several servers share a PostgreSQL pool, pass ``idle_for_s`` so that only episodes
-        without a step for that long are closed, not a live game on another host.
+        By default an episode is left over when its writer is gone (see ``writers.py``): a
+        dead process on this host, or another host's episode idle for
+        ``config.foreign_idle_s``. Live games of other processes and hosts stay open. With
+        ``idle_for_s``, every open episode without a step for that long is closed instead.
         """
         stamp = now()
-        stmt = update(EPISODES).where(EPISODES.c.outcome.is_(None))
         if idle_for_s is not None:
-            cutoff = stamp - dt.timedelta(seconds=validation.finite("idle_for_s", idle_for_s))
-            last = func.coalesce(EPISODES.c.last_step_at, EPISODES.c.started_at)
-            stmt = stmt.where(last < cutoff)
+            idle_for_s = validation.finite("idle_for_s", idle_for_s)
+        last = func.coalesce(EPISODES.c.last_step_at, EPISODES.c.started_at)
+        query = select(EPISODES.c.id, EPISODES.c.writer, last).where(EPISODES.c.outcome.is_(None))
+        me = writers.current()
         with self._writer.begin() as conn:
-            return conn.execute(stmt.values(outcome="aborted", ended_at=stamp)).rowcount
+            left = [
+                episode_id
+                for episode_id, writer, last_at in conn.execute(query)
+                if _left_over(writer, (stamp - utc(last_at)).total_seconds(), idle_for_s, me,
+                              self.config.foreign_idle_s)
+            ]  # fmt: skip
+            if not left:
+                return 0
+            return conn.execute(
+                update(EPISODES)
+                .where(EPISODES.c.id.in_(left), EPISODES.c.outcome.is_(None))
+                .values(outcome="aborted", ended_at=stamp)
+            ).rowcount
 
     # -- tailing -----------------------------------------------------------------------------
 
@@ -276,6 +290,14 @@ def _player(row, last_seen_at: dt.datetime | None = None) -> Player:
         created_at=utc(row.created_at),
         last_seen_at=last_seen_at or utc(row.last_seen_at),
     )
+
+
+def _left_over(
+    writer: str | None, idle_s: float, idle_for_s: float | None, me, foreign_idle_s: float
+) -> bool:
+    if idle_for_s is not None:
+        return idle_s >= idle_for_s
+    return writers.is_gone(writers.Writer.parse(writer), idle_s, me, foreign_idle_s)
 
 
 def _open_episode(conn: Connection, episode_id: int):

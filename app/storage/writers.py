@@ -1,0 +1,70 @@
+"""Who opened an episode, and whether that process is gone: what lets a server starting up
+close the episodes a dead process left open without closing a live game of another process
+on the same host (a learner, a second server) or of another host sharing a PostgreSQL pool.
+
+A writer is ``host:pid:session``; ``session`` is random per process, so a new process that
+got a dead one's pid (a restarted container's pid 1) still tells the old episodes apart.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import uuid
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Writer:
+    host: str
+    pid: int
+    session: str
+
+    def __str__(self) -> str:
+        return f"{self.host}:{self.pid}:{self.session}"
+
+    @classmethod
+    def parse(cls, text: str | None) -> Writer | None:
+        """The writer recorded as ``text``, or None for an unreadable or missing record."""
+        try:
+            host, pid, session = (text or "").rsplit(":", 2)
+            return cls(host, int(pid), session)
+        except ValueError:
+            return None
+
+
+_current: Writer | None = None
+
+
+def current() -> Writer:
+    """This process's identity (made anew after a fork, which copies the module state)."""
+    global _current
+    if _current is None or _current.pid != os.getpid():
+        _current = Writer(socket.gethostname(), os.getpid(), uuid.uuid4().hex[:12])
+    return _current
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def is_gone(writer: Writer | None, idle_s: float, me: Writer, foreign_idle_s: float) -> bool:
+    """Whether an open episode's writer can no longer finish it.
+
+    On this host that is decided exactly (the pid is dead, or it is our pid with another
+    session); another host's process cannot be asked, so its episode counts as left over
+    once idle for ``foreign_idle_s``. Episodes with no readable writer are left over.
+    """
+    if writer is None:
+        return True
+    if writer.host != me.host:
+        return idle_s >= foreign_idle_s
+    if writer.pid == me.pid:
+        return writer.session != me.session
+    return not _alive(writer.pid)
