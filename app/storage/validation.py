@@ -33,6 +33,10 @@ def player_name(raw: object) -> str:
     return name
 
 
+INT64_MAX = 2**63 - 1
+"""The largest id, step or seed a BIGINT column holds."""
+
+
 def optional_int(field: str, value: object, *, minimum: int = 0) -> int | None:
     if value is None:
         return None
@@ -42,8 +46,8 @@ def optional_int(field: str, value: object, *, minimum: int = 0) -> int | None:
 def integer(field: str, value: object, *, minimum: int = 0) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer):
         raise PoolError(f"{field} must be an integer, got {value!r}")
-    if value < minimum:
-        raise PoolError(f"{field} must be at least {minimum}, got {value}")
+    if not minimum <= value <= INT64_MAX:
+        raise PoolError(f"{field} must be between {minimum} and {INT64_MAX}, got {value}")
     return int(value)
 
 

@@ -112,6 +112,8 @@ def test_start_episode_validates_its_fields(pool):
         start(pool, "agent", run_id=7)
     with pytest.raises(PoolError, match="seed must be"):
         start(pool, seed=-1)
+    with pytest.raises(PoolError, match="seed must be between 0 and"):
+        start(pool, seed=2**64)
     with pytest.raises(PoolError, match="meta must be plain JSON"):
         start(pool, meta={"x": float("nan")})
     assert pool.episode_counts() == dict.fromkeys(["human", "scripted", "agent", "eval"], 0)
@@ -274,5 +276,5 @@ def test_tailing_refuses_bad_filters(pool):
         list(pool.read_transitions(sources=["robots"]))
     with pytest.raises(PoolError, match="world must be one of"):
         list(pool.read_transitions(world="moon"))
-    with pytest.raises(PoolError, match="after_id must be at least 0"):
+    with pytest.raises(PoolError, match="after_id must be between 0 and"):
         list(pool.read_transitions(-1))
