@@ -31,6 +31,10 @@ ROUTE_MODULES = [
 ]
 
 
+STALE_EPISODE_S = 600.0
+"""An open episode without a step for this long belongs to no live game."""
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
     modules = [importlib.import_module(name) for name in ROUTE_MODULES]
@@ -42,7 +46,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         app.state.pool = Pool.from_url(settings.database_url)
         app.state.pool.upgrade()
-        app.state.pool.abort_open_episodes()
+        # Alone on a SQLite file every open episode is a leftover of a dead process; on a
+        # shared PostgreSQL pool another server may be mid-game, so only stale ones go.
+        shared = not settings.database_url.startswith("sqlite")
+        app.state.pool.abort_open_episodes(STALE_EPISODE_S if shared else None)
         started = []
         try:
             for module in modules:
