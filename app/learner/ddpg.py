@@ -8,12 +8,13 @@ Where the time goes and what is saved (see ``navcoach bench learner``):
 - ``grad_a Q`` comes out of the critic's own backward pass: the critic loss gradient with
   respect to Q_i is a per-sample scalar ``g_i``, so backpropagating ``g`` with the batch actions
   as leaves gives ``g_i * grad_a Q_i`` for free, and dividing by ``g_i`` recovers the
-  gradient (``g_i`` is kept away from zero by a factor far below float precision).
+  gradient. ``|g_i|`` is floored at ``G_FLOOR`` so that a sample with a zero TD error still
+  yields its gradient; what that adds to the weight gradients is ~1e-20 of a unit step.
 - The actor step needs only dQ/da at a = pi(s): the critic computes it by a short hand-written
   backward pass (no critic graph, no critic weight gradients), and ``pi`` is backpropagated
   from it. Both steps use the critic as it was before this update (as the gradients of one
-  update are commonly taken), so the state's share of the merge layer, the critic's
-  largest matrix product, is computed once for the stored and the actor's actions. The
+  update are commonly taken), so the state's share of the second layer, one of the critic's
+  two large matrix products, is computed once for the stored and the actor's actions. The
   reported actor loss is -mean Q(s, pi(s)) from that same pass.
 - Fused Adam, gradients set to None, and one ``_foreach_lerp_`` per network for the soft update.
 """
