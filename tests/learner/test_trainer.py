@@ -75,8 +75,7 @@ def test_ddpgfd_run_learns_from_demos_and_records_everything(sqlite_pool, tmp_pa
     assert state["config"] == config.to_dict() and state["env_steps"] == 240
 
 
-def test_demonstrations_recorded_during_a_run_join_the_buffer(sqlite_pool, tmp_path):
-    pool = sqlite_pool
+def test_demonstrations_recorded_during_a_run_join_the_buffer(pool, tmp_path):
     first = store_scripted_episode(pool, seed=1)
     run_id = pool.create_run("cluttered", "ddpgfd", {})
     trainer = Trainer(
@@ -99,8 +98,7 @@ def test_demonstrations_recorded_during_a_run_join_the_buffer(sqlite_pool, tmp_p
     assert trainer.buffer.n_demo == first + second
 
 
-def test_ddpg_preset_ignores_demonstrations(sqlite_pool, tmp_path):
-    pool = sqlite_pool
+def test_ddpg_preset_ignores_demonstrations(pool, tmp_path):
     store_scripted_episode(pool, seed=1)
     run_id = pool.create_run("cluttered", "ddpg", {})
     trainer = Trainer(
@@ -119,8 +117,7 @@ def test_ddpg_preset_ignores_demonstrations(sqlite_pool, tmp_path):
     assert trainer.buffer.n_demo == 0 and trainer.buffer.alpha == 0.0
 
 
-def test_resume_refuses_a_changed_configuration(sqlite_pool, tmp_path):
-    pool = sqlite_pool
+def test_resume_rebuilds_own_steps_only_and_refuses_a_changed_configuration(pool, tmp_path):
     run_id = pool.create_run("cluttered", "ddpg", {})
     config = tiny_config("ddpg", checkpoint_every=20, eval_every=0)
     Trainer(
@@ -135,6 +132,33 @@ def test_resume_refuses_a_changed_configuration(sqlite_pool, tmp_path):
         env_config=SHORT_ENV,
         progress=False,
     ).run()
+    other = pool.create_run("cluttered", "ddpg", {})  # another run's steps must not leak in
+    Trainer(
+        pool,
+        other,
+        "cluttered",
+        "ddpg",
+        config,
+        20,
+        seed=1,
+        checkpoint_root=tmp_path,
+        env_config=SHORT_ENV,
+        progress=False,
+    ).run()
+    same = Trainer(
+        pool,
+        run_id,
+        "cluttered",
+        "ddpg",
+        config,
+        40,
+        seed=0,
+        checkpoint_root=tmp_path,
+        env_config=SHORT_ENV,
+        progress=False,
+    )
+    assert "resumed from step-00000020; 20 own steps" in same.resume()
+    assert len(same.buffer) == 20
     again = Trainer(
         pool,
         run_id,
