@@ -6,10 +6,12 @@ N at once; both phases report the step rate each player achieved, the input-to-s
 and the server's CPU and resident memory; then player N+1 is turned away (the server was
 started to hold N), and every step the clients saw is looked up in the database.
 
-Latency, per step: from the moment the server could apply the input (the later of the
-client sending it and the step falling due on the 0.1 s schedule) to the client holding the
-resulting state. The full round trip, which also contains the wait for the next 0.1 s slot
-(about one control step for a client that answers each state at once), is shown beside it.
+Each player is the scripted demonstrator holding keys: every 0.1 s it acts on the newest
+observation and sends the input, as the game page repeats held keys, and it opens the 3-D
+view through the relay as the page's iframe does. Latency, per applied input: from the
+moment the server could apply it (the later of the client sending it and the step falling
+due on the 0.1 s schedule) to the client holding the resulting state. The full round trip,
+which adds the wait for the next 0.1 s slot (0-100 ms by the phase of the input), is beside it.
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ TARGET_P95_MS = 50.0
 START_TIMEOUT_S = 60.0
 DRAIN_TIMEOUT_S = 30.0
 PROGRESS_EVERY_S = 5.0
+INPUT_PERIOD_S = 0.1
+"""Bench players send an input every 0.1 s, as the game page does while a key is held."""
 SETTLE_S = 0.5
 """Quiet time after releasing the keys before a bench player hangs up (input timeout 0.3 s)."""
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -156,21 +160,10 @@ class PhaseResult:
 
 
 async def _player(client: GameClient, stop_at: float) -> None:
-    """Play missions until ``stop_at``."""
+    """The scripted demonstrator holding keys for the phase (inputs at the page's rate)."""
     from app.game.demonstrator import ScriptedDemonstrator
 
-    policy = ScriptedDemonstrator()
-    policy.reset()
-    obs = np.asarray(client.mission["obs"], dtype=np.float32)
-    while time.monotonic() < stop_at:
-        v, w = (float(x) for x in policy.act(obs))
-        state = await client.step(v, w)
-        obs = np.asarray(state["obs"], dtype=np.float32)
-        if state["outcome"] is not None:
-            await client.expect("episode_end")
-            await client.next_mission()
-            policy.reset()
-            obs = np.asarray(client.mission["obs"], dtype=np.float32)
+    await client.hold_keys(ScriptedDemonstrator(), stop_at, INPUT_PERIOD_S)
 
 
 async def _phase(url: str, seats: list[Seat], seconds: float, pid: int | None):
@@ -344,13 +337,13 @@ def _report(results: dict, stored: int | None, n: int, max_players_note: str) ->
         f"Load average when the run ended: {load} (on {os.cpu_count()} cores shared with other "
         "work; a figure that misses its target under such load says as much about the "
         "neighbours as about the server).",
-        f"Each phase ran {many.seconds:.0f} s; players are the scripted demonstrator joining as "
-        "`scripted` drivers through `/ws/control`, all clients in the bench process on the same "
-        "machine as the server (so they compete with it for the cores).",
+        f"Each phase ran {many.seconds:.0f} s. Players are the scripted demonstrator joining as "
+        "`scripted` drivers through `/ws/control` and holding keys (an input every 0.1 s on the "
+        "newest observation), each with its 3-D view open through the relay; all clients run in "
+        "the bench process on the server's machine, so they compete with it for the cores.",
         "Latency is measured from the moment the server could apply an input (the later of its "
         "sending and the step's 0.1 s slot) to the client holding the resulting state; the round "
-        "trip beside it adds the wait for the slot, which the 10 Hz control step imposes on a "
-        "client that answers each state at once.",
+        "trip beside it adds the wait for the slot (0-100 ms, by the input's phase).",
         max_players_note,
     ]
     return "\n".join(rows + notes)

@@ -7,6 +7,7 @@ scripted step travels the same path (HTTP player creation, /ws/control) as a hum
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import time
 import urllib.request
@@ -197,6 +198,52 @@ class GameClient:
             if answered or state["outcome"] is not None:
                 # an episode can end on a step still driven by an earlier input
                 return state
+
+    async def hold_keys(self, policy, stop_at: float, period: float) -> None:
+        """Play like a person holding keys: every ``period`` the policy acts on the newest
+        observation and the input goes out whether or not the last one was answered (the
+        game page repeats held keys the same way); missions restart until ``stop_at``."""
+        policy.reset()
+        obs = np.asarray(self.mission["obs"], dtype=np.float32)
+        latest = {"obs": obs, "over": False}
+
+        async def listen() -> None:
+            while True:
+                message = await self.recv()
+                if message["type"] == "state":
+                    self._record(message)
+                    latest["obs"] = np.asarray(message["obs"], dtype=np.float32)
+                    latest["over"] = latest["over"] or message["outcome"] is not None
+                elif message["type"] == "mission":
+                    self.mission = message
+                    latest["obs"] = np.asarray(message["obs"], dtype=np.float32)
+                    latest["over"] = False
+                    policy.reset()
+
+        listener = asyncio.create_task(listen())
+        try:
+            while time.monotonic() < stop_at:
+                if listener.done():
+                    listener.result()  # re-raise what ended it
+                if latest["over"]:
+                    await self.send({"type": "new_mission"})
+                    latest["over"] = False
+                else:
+                    v, w = (float(x) for x in policy.act(latest["obs"]))
+                    await self.send_input(v, w)
+                await asyncio.sleep(period)
+        finally:
+            listener.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await listener
+
+    def _record(self, state: dict) -> None:
+        ack = state.get("ack")
+        if ack is None or ack not in self.sent_at:
+            return
+        received = time.time()
+        self.records.append(StepRecord(self.sent_at[ack], float(state["due"]), received))
+        self.sent_at = {k: t for k, t in self.sent_at.items() if k > ack}
 
     async def play_episode(self, policy) -> dict:
         """Drive one mission with ``policy.act(obs)``; returns the episode_end message."""
