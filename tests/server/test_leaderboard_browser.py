@@ -16,7 +16,10 @@ from tests.server.operate_support import chromium_page, screenshot
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 EPISODE_STEPS = 40
-PAGE_TIMEOUT_MS = 20_000
+ROUNDING = 0.05 + 1e-3
+"""One decimal shown, plus float32 storage."""
+PAGE_TIMEOUT_MS = 45_000
+"""Generous: the page refreshes every 5 s, but these machines are shared and often loaded."""
 
 
 @pytest.fixture
@@ -59,7 +62,10 @@ def test_leaderboard_shows_scripted_players_and_refreshes(tmp_path, short_missio
         row.wait_for(timeout=PAGE_TIMEOUT_MS)
         cells = row.locator("td").all_inner_texts()
         assert cells[0] == "1" and cells[1] == "robo-ada"
-        assert cells[2] == f"{first['return']:.1f}" and cells[3] == str(first["steps"])
+        # the page rounds the stored float32 sum; the game reports the same sum unrounded
+        assert abs(float(cells[2]) - first["return"]) <= ROUNDING and cells[3] == str(
+            first["steps"]
+        )
         assert cells[4] == str(int(first["outcome"] == "arrived")) and cells[5] == "1"
 
         second = play_as_player(base, "robo-bob", "corridor")
