@@ -63,6 +63,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 @dataclass
 class ProcessSample:
     cpu_s: float
+    """CPU seconds of the whole tree (server process and world workers)."""
+    main_cpu_s: float
+    """CPU seconds of the server process alone: its threads share one GIL, so this share
+    cannot exceed one core however many cores the machine has."""
     rss_mb: float
     at: float
 
@@ -75,16 +79,18 @@ def _tree(pid: int) -> list[int]:
 
 def sample(pid: int) -> ProcessSample:
     """CPU seconds and resident memory of the server's whole process tree."""
-    cpu = rss = 0.0
+    cpu = rss = main = 0.0
     for member in _tree(pid):
         try:
             stat = Path(f"/proc/{member}/stat").read_text().rsplit(")", 1)[1].split()
             status = Path(f"/proc/{member}/status").read_text().splitlines()
         except FileNotFoundError:  # a child that just exited
             continue
-        cpu += (int(stat[11]) + int(stat[12])) / CLK_TCK  # utime, stime
+        seconds = (int(stat[11]) + int(stat[12])) / CLK_TCK  # utime, stime
+        cpu += seconds
+        main = seconds if member == pid else main
         rss += next(int(line.split()[1]) / 1024 for line in status if line.startswith("VmRSS:"))
-    return ProcessSample(cpu, rss, time.monotonic())
+    return ProcessSample(cpu, main, rss, time.monotonic())
 
 
 def free_port() -> int:
@@ -156,6 +162,7 @@ class PhaseResult:
     view_kb_s: float
     """3-D view traffic per player (viser frames through the relay)."""
     cpu_percent: float | None
+    main_cpu_percent: float | None
     rss_mb: float | None
 
 
@@ -204,6 +211,9 @@ async def _phase(url: str, seats: list[Seat], seconds: float, pid: int | None):
         cpu_percent=None
         if not pid
         else 100 * (after.cpu_s - before.cpu_s) / (after.at - before.at),
+        main_cpu_percent=None
+        if not pid
+        else 100 * (after.main_cpu_s - before.main_cpu_s) / (after.at - before.at),
         rss_mb=None if not pid else after.rss_mb,
     )
 
@@ -334,9 +344,8 @@ def _report(results: dict, stored: int | None, n: int, max_players_note: str) ->
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     notes = [
         "",
-        f"Load average when the run ended: {load} (on {os.cpu_count()} cores shared with other "
-        "work; a figure that misses its target under such load says as much about the "
-        "neighbours as about the server).",
+        f"Load average when the run ended: {load} on {os.cpu_count()} cores (this machine is "
+        "shared: other work ran beside the bench).",
         f"Each phase ran {many.seconds:.0f} s. Players are the scripted demonstrator joining as "
         "`scripted` drivers through `/ws/control` and holding keys (an input every 0.1 s on the "
         "newest observation), each with its 3-D view open through the relay; all clients run in "
@@ -373,11 +382,18 @@ def run_bench(args: argparse.Namespace) -> str:
     note = ""
     if many.cpu_percent is not None:
         cores = os.cpu_count() or 1
-        ceiling = int(cores * 100 / max(many.cpu_percent / n, 1e-6))
+        # CPU per player scaled to the full 10 steps/s; the server process (one GIL) holds at
+        # most one core, the world workers share the rest.
+        scale = TARGET_RATE / max(float(np.mean(many.rates)), 1e-6)
+        main_each = many.main_cpu_percent * scale / n
+        workers_each = (many.cpu_percent - many.main_cpu_percent) * scale / n
+        ceiling = int(min(100 / main_each, max(cores - 1, 1) * 100 / max(workers_each, 1e-6)))
         note = (
             f"The server was started to hold {n} players (`NAVCOACH_MAX_PLAYERS`, default 40) "
-            f"and refused the next. At {many.cpu_percent / n:.1f} % of a core per player, "
-            f"{cores} idle cores would saturate near {ceiling} players; set "
-            "`NAVCOACH_MAX_PLAYERS` below that, leaving room for the learner if it runs here."
+            f"and refused the next. Scaled to 10 steps/s a player costs {main_each:.1f} % of a "
+            f"core in the server process and {workers_each:.1f} % in the world workers; with "
+            f"{cores} cores free for the server alone that bounds one server near {ceiling} "
+            "players. Set `NAVCOACH_MAX_PLAYERS` below the player count at which this table "
+            "still meets its targets on the deployment machine."
         )
     return _report(results, stored, n, note)

@@ -42,6 +42,10 @@ class GameServerConfig:
     """Follow camera: metres behind the robot."""
     camera_height: float = 1.6
     """Follow camera: metres above the ground."""
+    camera_refollow_m: float = 0.15
+    """Follow camera: re-aim once the robot has moved this far from where it last aimed."""
+    camera_refollow_rad: float = 0.2
+    """Follow camera: ... or has turned this much."""
 
 
 GAME = GameServerConfig()

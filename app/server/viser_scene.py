@@ -70,6 +70,8 @@ class RobotView:
         self._lock = threading.Lock()
         self._latest: dict | None = None
         self._goal_changed = False
+        self._hits: tuple[bool, ...] = ()
+        self._anchor: tuple[float, float, float] | None = None
         scene = client.scene
         scene.set_up_direction("+z")
         self._draw_world(scene, static)
@@ -149,29 +151,48 @@ class RobotView:
         points = np.stack(
             [np.asarray(rays["origin"], np.float32), np.asarray(rays["end"], np.float32)], axis=1
         )
-        colors = np.where(
-            np.asarray(rays["hit"], bool)[:, None, None],
-            np.asarray(PALETTE.ray_hit, np.uint8),
-            np.asarray(PALETTE.ray_free, np.uint8),
-        ).repeat(2, axis=1)
-        camera = self.client.camera
-        behind = self._config.camera_distance
+        hits = tuple(rays["hit"])
         with self.client.atomic():
             self._robot.position = (x, y, 0.0)
             self._robot.wxyz = yaw_wxyz(yaw)
             if self._rays is None:
                 self._rays = self.client.scene.add_line_segments(
-                    "/rays", points=points, colors=colors, thickness=RAY_THICKNESS
+                    "/rays", points=points, colors=self._colors(hits), thickness=RAY_THICKNESS
                 )
             else:
                 self._rays.points = points
-                self._rays.colors = colors
-            camera.look_at = (x, y, 0.0)
-            camera.position = (
-                x - behind * math.cos(yaw),
-                y - behind * math.sin(yaw),
-                self._config.camera_height,
-            )
+                if hits != self._hits:
+                    self._rays.colors = self._colors(hits)
+            self._hits = hits
+            self._follow(x, y, yaw, force=goal_changed)
+
+    @staticmethod
+    def _colors(hits: tuple[bool, ...]) -> np.ndarray:
+        return np.where(
+            np.asarray(hits, bool)[:, None, None],
+            np.asarray(PALETTE.ray_hit, np.uint8),
+            np.asarray(PALETTE.ray_free, np.uint8),
+        ).repeat(2, axis=1)
+
+    def _follow(self, x: float, y: float, yaw: float, force: bool) -> None:
+        """Move the camera behind the robot once it has gone far enough from where the
+        camera last looked (a camera update costs viser about three times a pose update)."""
+        config = self._config
+        if not force and self._anchor is not None:
+            ax, ay, ayaw = self._anchor
+            turned = abs(math.remainder(yaw - ayaw, math.tau))
+            if math.hypot(x - ax, y - ay) < config.camera_refollow_m and (
+                turned < config.camera_refollow_rad
+            ):
+                return
+        self._anchor = (x, y, yaw)
+        camera = self.client.camera
+        camera.look_at = (x, y, 0.0)
+        camera.position = (
+            x - config.camera_distance * math.cos(yaw),
+            y - config.camera_distance * math.sin(yaw),
+            config.camera_height,
+        )
 
 
 class ViserHub:
