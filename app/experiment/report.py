@@ -6,9 +6,10 @@ repeated in every results file:
 
 - *plateau*: ddpg's final reward level, the mean over seeds of its windowed step reward,
   averaged over the last ``plateau_fraction`` of the training steps.
-- *steps to reach*: the first step at which a method's seed-mean curve comes within
-  ``reach_tolerance`` of that plateau, the tolerance being a share of the span of ddpg's
-  curve (min to max), so the rule works for negative rewards too.
+- *steps to reach*: the first step from which a method's seed-mean curve stays within
+  ``reach_tolerance`` of that plateau (or above it) to the end of training, the tolerance
+  being a share of the span of ddpg's curve (min to max), so the rule works for negative
+  rewards too.
 - *collision-free*: the first evaluation in which no mission of the set collided.
 """
 
@@ -55,7 +56,7 @@ class Band:
 def band(series: list[list[tuple[int, float]]], grid: np.ndarray) -> Band:
     """Seed mean and spread (min..max over seeds) of step series on a common grid; a seed
     contributes only where its series covers the grid point (no extrapolation)."""
-    stacked = np.full((len(series), len(grid)), np.nan)
+    stacked = np.full((max(len(series), 1), len(grid)), np.nan)
     for i, points in enumerate(series):
         if not points:
             continue
@@ -68,13 +69,29 @@ def band(series: list[list[tuple[int, float]]], grid: np.ndarray) -> Band:
 
 
 def first_step_reaching(curve: Band, threshold: float) -> int | None:
-    hit = np.flatnonzero(np.nan_to_num(curve.mean, nan=-np.inf) >= threshold)
-    return int(curve.steps[hit[0]]) if hit.size else None
+    """The first step from which the seed-mean curve stays at or above ``threshold`` for the
+    rest of training: an early spike of a barely filled window does not count as reaching."""
+    finite = np.isfinite(curve.mean)
+    steps, mean = curve.steps[finite], curve.mean[finite]
+    below = np.flatnonzero(mean < threshold)
+    start = below[-1] + 1 if below.size else 0
+    return int(steps[start]) if start < len(steps) else None
 
 
 def first_collision_free(evals: list[dict]) -> dict | None:
+    """The first evaluation without a collision (a robot that never moves passes this too,
+    which is why the report puts the arrivals beside it)."""
+    return _first(evals, lambda ev: ev["collisions"] == 0)
+
+
+def first_all_arrived(evals: list[dict]) -> dict | None:
+    """The first evaluation in which every mission reached the goal."""
+    return _first(evals, lambda ev: ev["arrivals"] == ev["missions"])
+
+
+def _first(evals: list[dict], ok) -> dict | None:
     for ev in sorted(evals, key=lambda e: e["step"]):
-        if ev["missions"] > 0 and ev["collisions"] == 0:
+        if ev["missions"] > 0 and ok(ev):
             return ev
     return None
 
@@ -87,6 +104,8 @@ class Summary:
     ratio: float | None
     collision_free: dict[str, list[dict | None]]
     """Per method, per seed: the first collision-free evaluation (or None)."""
+    all_arrived: dict[str, list[dict | None]]
+    """Per method, per seed: the first evaluation where every mission arrived (or None)."""
     final_eval: dict[str, list[dict | None]]
     bands: dict[str, dict[str, Band]]
 
@@ -127,6 +146,7 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
         collision_free={
             m: [first_collision_free(r.evals) for r in rs] for m, rs in by_method.items()
         },
+        all_arrived={m: [first_all_arrived(r.evals) for r in rs] for m, rs in by_method.items()},
         final_eval={
             m: [max(r.evals, key=lambda e: e["step"]) if r.evals else None for r in rs]
             for m, rs in by_method.items()

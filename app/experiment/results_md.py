@@ -33,6 +33,7 @@ def render(
     report: ReportConfig,
 ) -> str:
     seeds = sorted({r.seed for r in runs})
+    missions = max((e["missions"] for r in runs for e in r.evals), default=0)
     lines = [
         f"# Results: {world}",
         "",
@@ -46,7 +47,8 @@ def render(
         f"windowed step reward over the last {report.plateau_fraction:.0%} of training); a method "
         f"*reaches* it at the first step its seed-mean curve is within {report.reach_tolerance:.0%} "
         "of the span of ddpg's curve below the plateau; *collision-free* is the first evaluation "
-        "(20 seeded missions, laser noise off, deterministic actor) with no collision; wall-clock "
+        f"({missions} seeded missions, laser noise off, deterministic actor) with no collision "
+        "(a robot that stands still passes it too, so the arrivals stand beside it); wall-clock "
         "counts from the run's creation, with the runs sharing the machine as listed above.",
         "",
         "## Headline",
@@ -63,22 +65,30 @@ def render(
     )
     free = summary.collision_free
 
-    def median_of(method: str, key: str):
-        found = [e[key] for e in free[method] if e is not None]
-        if len(found) < len(free[method]) or not found:
+    def median_of(found_by_seed: dict[str, list], method: str, key: str):
+        """Median over seeds, or None unless every seed got there."""
+        found = [e[key] for e in found_by_seed[method] if e is not None]
+        if len(found) < len(found_by_seed[method]) or not found:
             return None
         return statistics.median(found)
 
-    steps_fd, wall_fd = median_of("ddpgfd", "step"), median_of("ddpgfd", "wall_s")
+    steps_fd, wall_fd = median_of(free, "ddpgfd", "step"), median_of(free, "ddpgfd", "wall_s")
     free_ok = steps_fd is not None and steps_fd <= TARGET_STEPS and wall_fd <= TARGET_WALL_S
     lines.append(
-        f"| first 20/20 collision-free evaluation, median step over seeds | "
-        f"{_fmt(median_of('ddpg', 'step'))} | {_fmt(steps_fd)} | <= {TARGET_STEPS:,} steps | "
+        f"| first evaluation with no collision in its {missions} missions, median step over seeds | "
+        f"{_fmt(median_of(free, 'ddpg', 'step'))} | {_fmt(steps_fd)} | <= {TARGET_STEPS:,} steps | "
         f"{'yes' if steps_fd is not None and steps_fd <= TARGET_STEPS else 'no'} |"
     )
     lines.append(
-        f"| wall-clock to that evaluation, median | {_fmt(median_of('ddpg', 'wall_s'), 0, ' s')} | "
+        f"| wall-clock to that evaluation, median | "
+        f"{_fmt(median_of(free, 'ddpg', 'wall_s'), 0, ' s')} | "
         f"{_fmt(wall_fd, 0, ' s')} | <= {TARGET_WALL_S} s | {'yes' if free_ok else 'no'} |"
+    )
+    arrived = summary.all_arrived
+    lines.append(
+        f"| first evaluation where all {missions} missions arrived, median step | "
+        f"{_fmt(median_of(arrived, 'ddpg', 'step'))} | "
+        f"{_fmt(median_of(arrived, 'ddpgfd', 'step'))} | | |"
     )
     for key, label in (
         ("smoothness", "smoothness at the last evaluation, mean abs dw (rad/s per step)"),

@@ -71,31 +71,51 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
-def run(args: argparse.Namespace) -> int:
+def run_config(
+    preset: str,
+    overrides: list[str],
+    steps: int,
+    seed: int,
+    demo_sources: tuple[str, ...] = DEMO_SOURCES,
+    episode_steps: int | None = None,
+) -> dict:
+    """The full configuration of a run, as stored with it in the pool; callers that create
+    runs themselves (the experiment) use this so every run records the same fields."""
     from dataclasses import replace
 
     from app.game.config import EnvConfig
+
+    config = preset_config(preset, **dict(parse_override(o) for o in overrides))
+    env_config = EnvConfig()
+    if episode_steps is not None:
+        env_config = replace(env_config, max_steps=episode_steps)
+    return {
+        "learner": config.to_dict(),
+        "env": env_config.to_dict(),
+        "steps": steps,
+        "seed": seed,
+        "demo_sources": list(demo_sources),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.game.config import EnvConfig
     from app.learner.checkpoint import run_dir
+    from app.learner.config import LearnerConfig
     from app.learner.trainer import Trainer
     from app.settings import Settings
     from app.storage.pool import Pool
 
     settings = Settings.from_env()
-    config = preset_config(args.preset, **dict(parse_override(o) for o in args.overrides))
-    env_config = EnvConfig()
-    if args.episode_steps is not None:
-        env_config = replace(env_config, max_steps=args.episode_steps)
     demo_sources = tuple(s for s in args.demo_sources.split(",") if s)
+    full = run_config(
+        args.preset, args.overrides, args.steps, args.seed, demo_sources, args.episode_steps
+    )
+    config = LearnerConfig.from_dict(full["learner"])
+    env_config = EnvConfig.from_dict(full["env"])
     pool = Pool.from_url(args.database_url or settings.database_url)
     try:
         pool.upgrade()  # a no-op at head; lets a first `navcoach learn` make the database
-        full = {
-            "learner": config.to_dict(),
-            "env": env_config.to_dict(),
-            "steps": args.steps,
-            "seed": args.seed,
-            "demo_sources": list(demo_sources),
-        }
         run_id = args.run_id
         if run_id is None:
             run_id = pool.create_run(args.world, args.preset, full)

@@ -90,3 +90,21 @@ def test_results_page_and_figures(tmp_path):
     )  # fmt: skip
     assert "| steps to reach ddpg's plateau" in text and "| yes |" in text
     assert "cluttered_reward.png" in text
+
+
+def test_an_early_spike_is_not_reaching_the_plateau():
+    spike = [(0, 9.0), (500, 9.0), (1000, -5.0)] + ramp(12_000, 5.0)[3:]
+    data = [
+        RunRecord("ddpg", 0, 1, ramp(12_000, 5.0), [], []),
+        RunRecord("ddpgfd", 0, 2, spike, [], []),
+    ]
+    s = summarize(data)
+    assert s.steps_to_reach["ddpgfd"] > 10_000
+
+
+def test_all_arrived_needs_every_mission():
+    ev = evals(5_000)
+    ev[1]["arrivals"] = 19  # step 5000: collision-free but one timeout
+    s = summarize([RunRecord("ddpg", 0, 1, ramp(1000, 1.0), [], ev)])
+    assert s.collision_free["ddpg"][0]["step"] == 5_000
+    assert s.all_arrived["ddpg"][0]["step"] == 7_500

@@ -1,0 +1,60 @@
+"""``navcoach experiment`` end to end at a tiny budget, in a subprocess as a user runs it:
+scripted demos through a real game server, both methods trained, the results page written,
+and a second start resumes (nothing retrained, demos not re-recorded)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from app.storage.pool import Pool
+
+
+@pytest.mark.slow
+def test_tiny_experiment_writes_results_and_resumes(tmp_path):
+    data, out = tmp_path / "exp", tmp_path / "results"
+    argv = [
+        sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered",
+        "--seeds", "1", "--steps", "400", "--eval-every", "200", "--demos", "150",
+        "--jobs", "2", "--data-dir", str(data), "--out", str(out),
+        "--set", "hidden=32", "--set", "batch_size=32", "--set", "learning_starts=100",
+        "--set", "eval_missions=2", "--set", "heartbeat_s=0.5",
+    ]  # fmt: skip
+    first = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr[-3000:]
+    text = (out / "cluttered.md").read_text()
+    assert "| steps to reach ddpg's plateau" in text
+    assert all((out / f"cluttered_{k}.png").stat().st_size > 5_000 for k in ("reward", "q"))
+
+    pool = Pool.from_url(f"sqlite:///{data / 'navcoach.db'}")
+    try:
+        runs = pool.list_runs()
+        assert sorted(r["preset"] for r in runs) == ["ddpg", "ddpgfd"]
+        assert all(r["status"] == "finished" for r in runs)
+        demos = pool.counts_by_source("cluttered")["scripted"]
+        assert demos >= 150
+        agent = pool.counts_by_source("cluttered")["agent"]
+    finally:
+        pool.close()
+
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "not recording" in again.stderr
+    pool = Pool.from_url(f"sqlite:///{data / 'navcoach.db'}")
+    try:
+        assert len(pool.list_runs()) == 2
+        assert pool.counts_by_source("cluttered")["agent"] == agent
+    finally:
+        pool.close()
+
+
+def test_unknown_world_is_refused(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "app.cli", "experiment", "--world", "moon",
+         "--data-dir", str(tmp_path)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 2
+    assert "--world must be one of" in result.stderr
