@@ -18,12 +18,11 @@ LABELS = {"ddpg": "DDPG (uniform replay, no demos)", "ddpgfd": "DDPG + PER + dem
 
 def write_figures(world: str, summary: Summary, runs: list[RunRecord], out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
-    paths = [
+    return [
         _curve(world, summary, "reward", "mean step reward (4000-step window)", out),
         _curve(world, summary, "q", "mean Q", out),
         _collisions(world, runs, out),
     ]
-    return paths
 
 
 def _curve(world: str, summary: Summary, key: str, ylabel: str, out: Path) -> Path:
@@ -37,13 +36,7 @@ def _curve(world: str, summary: Summary, key: str, ylabel: str, out: Path) -> Pa
             summary.threshold, color="grey", ls="--", lw=1, label="ddpg plateau (reach level)"
         )
     ax.set(xlabel="environment steps", ylabel=ylabel, title=f"{world}: {ylabel}")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    path = out / f"{world}_{key}.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, ax, out / f"{world}_{key}.png")
 
 
 def _collisions(world: str, runs: list[RunRecord], out: Path) -> Path:
@@ -65,9 +58,12 @@ def _collisions(world: str, runs: list[RunRecord], out: Path) -> Path:
         ylabel="collisions in the mission set",
         title=f"{world}: evaluation collisions (one line per seed)",
     )
+    return _save(fig, ax, out / f"{world}_collisions.png")
+
+
+def _save(fig, ax, path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    path = out / f"{world}_collisions.png"
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
