@@ -161,6 +161,8 @@ class PhaseResult:
     including those the server took with a still-fresh input while a client was slow."""
     view_kb_s: float
     """3-D view traffic per player (viser frames through the relay)."""
+    longest_silence: float
+    """Longest gap between two messages any player saw: a stalled world shows here."""
     cpu_percent: float | None
     main_cpu_percent: float | None
     rss_mb: float | None
@@ -177,6 +179,7 @@ async def _phase(url: str, seats: list[Seat], seconds: float, pid: int | None):
     clients = [seat.client for seat in seats]
     for client in clients:
         client.records.clear()
+        client.longest_silence = 0.0
     states_before = [client.states for client in clients]
     view_bytes = sum(seat.view.bytes for seat in seats)
     before = sample(pid) if pid else None
@@ -204,6 +207,7 @@ async def _phase(url: str, seats: list[Seat], seconds: float, pid: int | None):
         latency_ms=np.array([(r.received - max(r.sent, r.due)) * 1000 for r in records]),
         round_trip_ms=np.array([(r.received - r.sent) * 1000 for r in records]),
         steps_seen=sum(steps),
+        longest_silence=max(c.longest_silence for c in clients),
         view_kb_s=(sum(seat.view.bytes for seat in seats) - view_bytes)
         / 1024
         / elapsed
@@ -320,6 +324,8 @@ def _report(results: dict, stored: int | None, n: int, max_players_note: str) ->
         f"| {_lat_cell(base.round_trip_ms)} | {_lat_cell(many.round_trip_ms)} | - | - |",
         f"| 3-D view traffic per player (KB/s) | {base.view_kb_s:.1f} | {many.view_kb_s:.1f} "
         "| - | - |",
+        f"| longest silence one player saw (s) | {base.longest_silence:.2f} "
+        f"| {many.longest_silence:.2f} | - | - |",
     ]
     if base.cpu_percent is not None:
         idle = results["idle_rss"]

@@ -129,6 +129,8 @@ class GameClient:
     records: list[StepRecord] = field(default_factory=list)
     states: int = 0
     """State messages received: one per step the server took in this client's world."""
+    longest_silence: float = 0.0
+    """Longest wait between two server messages while holding keys (seconds)."""
 
     async def connect(self) -> dict:
         self.socket = await websockets.connect(
@@ -208,8 +210,12 @@ class GameClient:
         latest = {"obs": obs, "over": False}
 
         async def listen() -> None:
+            last = time.monotonic()
             while True:
-                message = await self.recv()
+                message = await self.recv(timeout=max(RECV_TIMEOUT_S, stop_at - last))
+                now = time.monotonic()
+                self.longest_silence = max(self.longest_silence, now - last)
+                last = now
                 if message["type"] == "state":
                     self._record(message)
                     latest["obs"] = np.asarray(message["obs"], dtype=np.float32)
@@ -234,7 +240,7 @@ class GameClient:
                 await asyncio.sleep(period)
         finally:
             listener.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
+            with contextlib.suppress(asyncio.CancelledError, TimeoutError):
                 await listener
 
     def _record(self, state: dict) -> None:
