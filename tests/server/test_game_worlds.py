@@ -68,3 +68,18 @@ def test_a_server_with_world_workers_plays_and_stores(live, player):
 
     states = asyncio.run(go())
     assert [s["step"] for s in states] == [1, 2, 3, 4, 5]
+
+
+def test_step_many_answers_each_world_in_order(worker):
+    a, b = (worker.make_env("cluttered", EnvConfig()) for _ in range(2))
+    a.reset(seed=1)
+    b.reset(seed=2)
+    outcomes = list(
+        worker.step_many([(a.env_id, [1.0, 0.0]), (999, [1.0, 0.0]), (b.env_id, [0.0, 1.0])])
+    )
+    assert [ok for ok, _ in outcomes] == [True, False, True]
+    (step_a, state_a), (step_b, state_b) = outcomes[0][1], outcomes[2][1]
+    assert step_a[4]["step"] == step_b[4]["step"] == 1
+    assert state_a["pose"] != state_b["pose"]
+    a.close()
+    b.close()
