@@ -80,6 +80,15 @@ def _settled(page, quiet_s: float = 0.5, timeout_s: float = 5.0) -> tuple[int, l
     raise AssertionError("the robot kept moving after the key was released")
 
 
+def _fresh_mission(page) -> tuple[int, list[float]]:
+    """Start a new mission from the HUD (so a crash into an obstacle cannot end the test's
+    driving early); returns (steps, pose) at its start."""
+    seed = page.evaluate("window.navcoach.mission.seed")
+    page.click("#new-mission")
+    page.wait_for_function(f"window.navcoach.mission.seed !== {seed}")
+    return _steps(page), _pose(page)
+
+
 def test_browser_drives_with_the_keyboard_and_stops_on_release(live, browser_page):
     base, app = live
     page = browser_page
@@ -118,6 +127,31 @@ def test_browser_drives_with_the_keyboard_and_stops_on_release(live, browser_pag
     page.wait_for_function(f"window.navcoach.state.step >= {stopped_at[0] + 6}")
     page.keyboard.up("KeyA")
     assert abs(_pose(page)[2] - stopped_at[1][2]) > 0.05
+    turned_at = _fresh_mission(page)
+
+    # Keys pressed while the 3-D view has focus drive too (the page captures them inside the
+    # iframe before viser's camera controls see them).
+    page.frame_locator("#view").locator("canvas[data-engine]").click()
+    page.keyboard.down("KeyW")
+    page.wait_for_function(
+        f"window.navcoach.state && window.navcoach.state.step >= {turned_at[0] + 3}"
+    )
+    page.keyboard.up("KeyW")
+    assert math.dist(_settled(page)[1][:2], turned_at[1][:2]) > 0.02
+    in_view = _fresh_mission(page)
+
+    # The on-screen pad: holding the button drives, letting go stops.
+    button = page.locator('#pad [data-dir="up"]')
+    button.hover()
+    page.mouse.down()
+    page.wait_for_function(
+        f"window.navcoach.state && window.navcoach.state.step >= {in_view[0] + 3}"
+    )
+    page.mouse.up()
+    held = _settled(page)
+    assert math.dist(held[1][:2], in_view[1][:2]) > 0.02
+    time.sleep(0.6)
+    assert (_steps(page), _pose(page)) == held
     assert foreign == []
 
 
