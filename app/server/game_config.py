@@ -32,6 +32,9 @@ class GameServerConfig:
     """A client sending this many messages within one second is disconnected."""
     max_strikes: int = 10
     """Malformed messages tolerated per connection before it is disconnected."""
+    idle_release_s: float = 300.0
+    """A session with no message from its player for this long is closed and its seat freed
+    (its running episode ends as aborted); the page says so."""
     join_timeout_s: float = 10.0
     """Time a new control connection has to send its join message."""
     flush_every_steps: int = 50

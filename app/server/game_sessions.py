@@ -124,6 +124,7 @@ class GameSession:
         self._commands: deque[tuple[str, Any]] = deque()
         self._input: Input | None = None
         self._input_at = -math.inf
+        self._heard_at = time.monotonic()
         self._actor: Actor | None = None
         self._actor_since = math.inf
         self._next_due = -math.inf
@@ -133,8 +134,12 @@ class GameSession:
         self.closed = False
 
     # -- called from the websocket handler (event-loop thread) ------------------------------
+    def heard(self) -> None:
+        """Any message from the player: the seat is in use."""
+        self._heard_at = time.monotonic()
+
     def on_input(self, message: Input) -> None:
-        self._input_at = time.monotonic()
+        self._input_at = self._heard_at = time.monotonic()
         self._input = message
 
     def stop_driving(self) -> None:
@@ -169,7 +174,21 @@ class GameSession:
         while self._commands:
             name, payload = self._commands.popleft()
             self._run_command(name, payload, now)
-        if self.closed or self.mission is None or self.mission.outcome is not None:
+        if self.closed:
+            return None
+        if self._actor is None and now - self._heard_at > self._config.idle_release_s:
+            minutes = self._config.idle_release_s / 60
+            self.emit(
+                {
+                    "type": "error",
+                    "code": "idle",
+                    "message": f"Closed after {minutes:g} minutes without input to free the "
+                    "seat for others; reload the page to play again.",
+                }
+            )
+            self._close()
+            return None
+        if self.mission is None or self.mission.outcome is not None:
             return None
         if self._actor is not None and self._input_at > self._actor_since:
             self._switch_driver(None, "you have the wheel", now)

@@ -31,9 +31,11 @@ def running_server(
     max_players: int = 8,
     database_url: str | None = None,
     world_processes: int = 0,
+    **game: object,
 ):
     """Yields (base_url, app) while the server runs; shuts it down (lifespan included).
-    Worlds run inside the server process unless ``world_processes`` asks for workers."""
+    Worlds run inside the server process unless ``world_processes`` asks for workers;
+    ``game`` overrides other ``GameServerConfig`` fields."""
     settings = Settings(
         data_dir=data_dir,
         database_url=database_url or f"sqlite:///{data_dir / 'navcoach.db'}",
@@ -41,7 +43,7 @@ def running_server(
         max_players=max_players,
     )
     app = create_app(settings)
-    app.state.game_config = dataclasses.replace(GAME, world_processes=world_processes)
+    app.state.game_config = dataclasses.replace(GAME, world_processes=world_processes, **game)
     port = free_port()
     server = uvicorn.Server(
         uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", ws_max_size=2**20)

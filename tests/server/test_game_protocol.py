@@ -12,7 +12,7 @@ import pytest
 from app.game.demonstrator import ScriptedDemonstrator
 from app.server.game_client import GameClient, GameRefused, create_player
 from tests.server.conftest import SHORT_EPISODE_STEPS
-from tests.server.game_server import ended_episodes, stored_transitions, wait_for
+from tests.server.game_server import ended_episodes, running_server, stored_transitions, wait_for
 
 
 def test_whole_episode_is_stored_with_source_outcome_and_leaderboard(live, player):
@@ -226,3 +226,23 @@ def test_watch_the_latest_trained_actor(live, player, tmp_path):
     assert [s["mode"] for s in states] == ["agent"] * 3
     ended_episodes(pool, 1)
     assert pool.episode_counts().get("agent") == 1
+
+
+def test_an_idle_player_loses_the_seat(tmp_path):
+    with running_server(tmp_path, max_players=1, idle_release_s=0.5) as (base, app):
+        token = create_player(base, "sleepy")["token"]
+
+        async def go():
+            client = GameClient(base, token)
+            await client.connect()
+            await client.step(1.0, 0.0)
+            with pytest.raises(GameRefused) as refused:
+                await client.expect("nothing", timeout=5)
+            newcomer = GameClient(base, create_player(base, "next")["token"])
+            await newcomer.connect()  # the freed seat is available
+            await newcomer.close()
+            return refused.value
+
+        refused = asyncio.run(go())
+        assert refused.code == "idle" and "without input" in str(refused)
+        assert ended_episodes(app.state.pool, 1)[0]["outcome"] == "aborted"

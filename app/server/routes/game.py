@@ -41,6 +41,7 @@ class Close:
 
     POLICY = 1008
     FULL = 1013
+    IDLE = 4408
     UNKNOWN_PLAYER = 4401
     BAD_WORLD = 4400
 
@@ -231,7 +232,11 @@ async def _serve(websocket: WebSocket, session, app) -> None:
                 json.dumps({"type": "error", "code": "bad_message", "message": str(exc)})
             )
             continue
+        session.heard()
         await _dispatch(websocket, session, app, message)
+        if session.closed:
+            await websocket.close(code=Close.IDLE, reason="idle")
+            return
         if websocket.client_state is not WebSocketState.CONNECTED:
             return
 
