@@ -1,13 +1,21 @@
-"""Per-request lookups shared by the route modules."""
+"""Per-request lookups shared by the route modules (``Annotated`` dependencies)."""
 
 from __future__ import annotations
 
-from fastapi import Request, WebSocket
+from typing import Annotated, Any
+
+from fastapi import Depends, Request
 
 
-def pool(request: Request):
+def _pool(request: Request):
     return request.app.state.pool
 
 
-def sessions(connection: Request | WebSocket):
-    return connection.app.state.sessions
+def _sessions(request: Request):
+    return request.app.state.sessions
+
+
+PoolDep = Annotated[Any, Depends(_pool)]
+"""The transition pool of this server (``app.state.pool``)."""
+SessionsDep = Annotated[Any, Depends(_sessions)]
+"""The game-session manager of this server (``app.state.sessions``)."""

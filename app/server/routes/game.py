@@ -13,12 +13,13 @@ import json
 import logging
 import sys
 
-from fastapi import APIRouter, FastAPI, Request, WebSocket
+from fastapi import APIRouter, FastAPI, WebSocket
 from fastapi.responses import FileResponse
 from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocketDisconnect, WebSocketState
 
 from app.game import SIM_VERSION
+from app.server import deps
 from app.server import game_protocol as protocol
 from app.server.errors import NotFound
 from app.server.game_ai import ActorShelf
@@ -106,9 +107,8 @@ def worlds() -> dict:
 
 
 @router.get("/api/game/capacity")
-def capacity(request: Request) -> dict:
+def capacity(manager: deps.SessionsDep) -> dict:
     """Players on this server and how many it holds before it refuses the next one."""
-    manager: SessionManager = request.app.state.sessions
     return {
         "players": len(manager),
         "max_players": manager.max_players,

@@ -5,9 +5,10 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Request
+from fastapi import APIRouter, Header
 from pydantic import BaseModel, Field
 
+from app.server import deps
 from app.server.errors import NotFound
 
 router = APIRouter(prefix="/api/players", tags=["players"])
@@ -29,18 +30,18 @@ class NewPlayerOut(PlayerOut):
 
 
 @router.post("", response_model=NewPlayerOut, status_code=201)
-def create_player(body: NewPlayer, request: Request) -> NewPlayerOut:
+def create_player(body: NewPlayer, pool: deps.PoolDep) -> NewPlayerOut:
     """A new player with a display name (trimmed; the pool refuses empty or control chars)."""
-    player = request.app.state.pool.create_player(body.name)
+    player = pool.create_player(body.name)
     return NewPlayerOut(id=player.id, name=player.name, token=player.token)
 
 
 @router.get("/me", response_model=PlayerOut)
 def me(
-    request: Request, token: Annotated[str | None, Header(alias=TOKEN_HEADER)] = None
+    pool: deps.PoolDep, token: Annotated[str | None, Header(alias=TOKEN_HEADER)] = None
 ) -> PlayerOut:
     """The player a stored token belongs to (404 when the token is unknown)."""
-    player = request.app.state.pool.player_by_token(token or "")
+    player = pool.player_by_token(token or "")
     if player is None:
         raise NotFound("unknown player token; choose a name again")
     return PlayerOut(id=player.id, name=player.name)
