@@ -4,12 +4,14 @@ Input is plain data read from the pool (metric series and checkpoint evaluations
 the analysis is testable without training anything. The definitions, stated once here and
 repeated in every results file:
 
-- *plateau*: ddpg's final reward level, the mean over seeds of its windowed step reward,
-  averaged over the last ``plateau_fraction`` of the training steps.
-- *steps to reach*: the first step from which a method's seed-mean curve stays within
-  ``reach_tolerance`` of that plateau (or above it) to the end of training, the tolerance
-  being a share of the span of ddpg's curve (min to max), so the rule works for negative
-  rewards too.
+- *plateau*: the best level plain ddpg reaches, the peak of its seed-mean curve of the
+  windowed step reward (the window, 4000 steps as in the paper, already smooths it). Its final
+  level would be wrong: DDPG often collapses after its peak, and the question is how soon each
+  method gets to what ddpg can do at all.
+- *steps to reach*: the first step at which a method's seed-mean curve comes within
+  ``reach_tolerance`` of that plateau, the tolerance being a share of the span of ddpg's curve
+  (min to max) so the rule works for negative rewards too. Points before ``reach_min_step``
+  do not count: there the window holds a few hundred steps of exploration luck.
 - *collision-free*: the first evaluation in which no mission of the set collided.
 """
 
@@ -40,8 +42,8 @@ class RunRecord:
 
 @dataclass(frozen=True)
 class ReportConfig:
-    plateau_fraction: float = 0.2
     reach_tolerance: float = 0.05
+    reach_min_step: int = 1000
     grid_points: int = 200
 
 
@@ -68,14 +70,11 @@ def band(series: list[list[tuple[int, float]]], grid: np.ndarray) -> Band:
         return Band(grid, np.nanmean(stacked, 0), np.nanmin(stacked, 0), np.nanmax(stacked, 0))
 
 
-def first_step_reaching(curve: Band, threshold: float) -> int | None:
-    """The first step from which the seed-mean curve stays at or above ``threshold`` for the
-    rest of training: an early spike of a barely filled window does not count as reaching."""
-    finite = np.isfinite(curve.mean)
-    steps, mean = curve.steps[finite], curve.mean[finite]
-    below = np.flatnonzero(mean < threshold)
-    start = below[-1] + 1 if below.size else 0
-    return int(steps[start]) if start < len(steps) else None
+def first_step_reaching(curve: Band, threshold: float, min_step: int = 0) -> int | None:
+    hit = np.flatnonzero(
+        (curve.steps >= min_step) & (np.nan_to_num(curve.mean, nan=-np.inf) >= threshold)
+    )
+    return int(curve.steps[hit[0]]) if hit.size else None
 
 
 def first_collision_free(evals: list[dict]) -> dict | None:
@@ -124,12 +123,13 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
     ddpg = bands["ddpg"]["reward"]
     finite = np.isfinite(ddpg.mean)
     if finite.any():
-        tail = ddpg.steps >= ddpg.steps[finite][-1] * (1 - config.plateau_fraction)
-        plateau = float(np.nanmean(ddpg.mean[tail & finite]))
-        span = float(np.nanmax(ddpg.mean) - np.nanmin(ddpg.mean))
+        plateau = float(np.nanmax(ddpg.mean))
+        span = plateau - float(np.nanmin(ddpg.mean))
         threshold = plateau - config.reach_tolerance * span
     steps_to_reach = {
-        m: None if threshold is None else first_step_reaching(bands[m]["reward"], threshold)
+        m: None
+        if threshold is None
+        else first_step_reaching(bands[m]["reward"], threshold, config.reach_min_step)
         for m in METHODS
     }
     ratio = None

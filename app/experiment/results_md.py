@@ -43,9 +43,10 @@ def render(
         f"Demonstrations: {demos} scripted steps recorded through the game websocket "
         "(the stand-in for the paper's human players; labelled `scripted`).",
         "",
-        "Definitions: *plateau* is ddpg's final reward level (seed mean of the 4000-step "
-        f"windowed step reward over the last {report.plateau_fraction:.0%} of training); a method "
-        f"*reaches* it at the first step its seed-mean curve is within {report.reach_tolerance:.0%} "
+        "Definitions: *plateau* is the best level plain ddpg reaches (the peak of its seed-mean "
+        "4000-step windowed step reward; DDPG often falls back after it, so its final level is not "
+        f"what it can reach); a method *reaches* it at the first step (from step {report.reach_min_step:,} "
+        f"on) its seed-mean curve is within {report.reach_tolerance:.0%} "
         "of the span of ddpg's curve below the plateau; *collision-free* is the first evaluation "
         f"({missions} seeded missions, laser noise off, deterministic actor) with no collision "
         "(a robot that stands still passes it too, so the arrivals stand beside it); wall-clock "

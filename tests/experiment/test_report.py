@@ -108,3 +108,15 @@ def test_all_arrived_needs_every_mission():
     s = summarize([RunRecord("ddpg", 0, 1, ramp(1000, 1.0), [], ev)])
     assert s.collision_free["ddpg"][0]["step"] == 5_000
     assert s.all_arrived["ddpg"][0]["step"] == 7_500
+
+
+def test_plateau_is_ddpgs_peak_even_when_it_collapses_later():
+    collapse = ramp(10_000, 8.0)[:25] + [(s, -8.0) for s in range(12_500, 20_001, 500)]
+    data = [
+        RunRecord("ddpg", 0, 1, collapse, [], []),
+        RunRecord("ddpgfd", 0, 2, ramp(2_000, 8.0), [], []),
+    ]
+    s = summarize(data)
+    assert s.plateau == pytest.approx(8.0)
+    assert s.steps_to_reach["ddpg"] < 10_500
+    assert s.ratio < 0.25
