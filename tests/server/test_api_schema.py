@@ -27,8 +27,9 @@ from tests.server.operate_support import OPERATOR, record_episode, settings_for
 
 EXAMPLES_PER_OPERATION = 15
 KNOWN_SCHEMA_GAPS = {
-    "POST /api/players": "the spec allows names of up to 200 characters, the pool refuses more "
-    "than 32 (400); every other check still runs on it. Remove once the spec says 32.",
+    "POST /api/players": "the spec says 1-32 characters with one non-space, but 'printable' "
+    "(Python's str.isprintable, which the pool applies: 400 otherwise) has no JSON Schema form; "
+    "every other check still runs on it.",
 }
 
 # The schema is loaded when the module is imported, so the app and its folder exist by then.

@@ -10,6 +10,7 @@ from pydantic import BaseModel, Field
 
 from app.server import deps
 from app.server.errors import NotFound
+from app.storage.validation import NAME_MAX
 
 router = APIRouter(prefix="/api/players", tags=["players"])
 
@@ -17,7 +18,12 @@ TOKEN_HEADER = "X-Player-Token"
 
 
 class NewPlayer(BaseModel):
-    name: str = Field(min_length=1, max_length=200, description="display name, shown escaped")
+    name: str = Field(
+        min_length=1,
+        max_length=NAME_MAX,
+        pattern=r"\S",
+        description=f"display name: 1-{NAME_MAX} printable characters once trimmed; shown escaped",
+    )
 
 
 class PlayerOut(BaseModel):
