@@ -72,7 +72,11 @@ def write_section(doc: Path, name: str, body: str, command: str) -> None:
     )
     text = doc.read_text() if doc.exists() else HEADER
     pattern = re.compile(rf"<!-- bench:{name} -->.*?<!-- /bench:{name} -->", re.S)
-    text = pattern.sub(lambda _: section, text) if pattern.search(text) else text + "\n" + section + "\n"
+    text = (
+        pattern.sub(lambda _: section, text)
+        if pattern.search(text)
+        else text + "\n" + section + "\n"
+    )
     doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text(text)
 
@@ -86,4 +90,3 @@ def run(args: argparse.Namespace) -> int:
             write_section(args.doc, name, body, "navcoach " + shlex.join(sys.argv[1:]))
             print(f"wrote section '{name}' of {args.doc}", file=sys.stderr)
     return 0
-
