@@ -38,6 +38,8 @@ class RunRecord:
     evals: list[dict] = field(default_factory=list)
     """One dict per checkpoint evaluation: step, wall_s, missions, arrivals, collisions,
     timeouts, mean_time_to_goal_s, smoothness."""
+    status: str = "finished"
+    """The run's status in the pool; the results page names runs that did not finish."""
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,19 @@ def _fmt(value, digits: int = 1, unit: str = "") -> str:
     return f"{value:,.{digits}f}{unit}" if isinstance(value, float) else f"{value:,}{unit}"
 
 
+def _unfinished(runs: list[RunRecord]) -> list[str]:
+    """A warning paragraph when some runs stopped short: their curves end early."""
+    short = [r for r in runs if r.status != "finished"]
+    if not short:
+        return []
+    names = ", ".join(
+        f"{r.preset} seed {r.seed} (run {r.run_id}, {r.status} at step "
+        f"{r.reward[-1][0] if r.reward else 0:,})"
+        for r in short
+    )
+    return [f"**Not every run finished**: {names}. Their curves end where they stopped.", ""]
+
+
 def render(
     *,
     world: str,
@@ -52,6 +65,7 @@ def render(
         "(a robot that stands still passes it too, so the arrivals stand beside it); wall-clock "
         "counts from the run's creation, with the runs sharing the machine as listed above.",
         "",
+        *_unfinished(runs),
         "## Headline",
         "",
         "| figure | ddpg | ddpgfd | target | met |",

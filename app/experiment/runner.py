@@ -272,6 +272,7 @@ def collect(pool: Pool, jobs: list[Job]) -> list[RunRecord]:
                 reward=series.get("reward_mean", []),
                 q=series.get("q_mean", []),
                 evals=evals,
+                status=run["status"],
             )
         )
     return records

@@ -120,3 +120,15 @@ def test_plateau_is_ddpgs_peak_even_when_it_collapses_later():
     assert s.plateau == pytest.approx(8.0)
     assert s.steps_to_reach["ddpg"] < 10_500
     assert s.ratio < 0.25
+
+
+def test_results_page_names_unfinished_runs(tmp_path):
+    from app.experiment.report import ReportConfig
+
+    data = runs()
+    data[-1].status = "stopped"
+    text = render(
+        world="cluttered", mode="quick", command="c", machine="m", measured="now", demos=1,
+        summary=summarize(data), runs=data, figures=[], report=ReportConfig(),
+    )  # fmt: skip
+    assert "**Not every run finished**: ddpgfd seed 2 (run 12, stopped at step 20,000)" in text
