@@ -46,7 +46,7 @@ async function refresh() {
     for (const r of board.rows) {
       const row = body.insertRow();
       cell(row, r.rank, "num");
-      cell(row, r.name);
+      cell(row, r.scripted ? `${r.name} (scripted bot)` : r.name);
       cell(row, r.best_return.toFixed(1), "num");
       cell(row, r.steps, "num");
       cell(row, r.goals, "num");

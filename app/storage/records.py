@@ -71,3 +71,5 @@ class LeaderboardRow:
     """Episodes in this world that ended at the goal."""
     episodes: int
     """Finished episodes in this world (aborted ones not counted)."""
+    scripted: bool = False
+    """The best episode was driven by the scripted demonstrator, not a person."""

@@ -7,7 +7,7 @@ from sqlalchemy import case, func, select
 
 from app.storage import validation
 from app.storage.base import EPISODES, PLAYERS, PoolBase, iso
-from app.storage.models import SOURCES
+from app.storage.models import DEMO_SOURCES, SOURCES
 from app.storage.records import LeaderboardRow, PoolError
 
 RANKED_OUTCOMES = ("arrived", "collided", "timeout")
@@ -60,7 +60,9 @@ class StatsQueries(PoolBase):
             return [_episode_dict(row) for row in conn.execute(query).mappings()]
 
     def leaderboard(self, world: str, limit: int = 50) -> list[LeaderboardRow]:
-        """Best return per player in ``world`` (human episodes; fewer steps wins a tie)."""
+        """Best return per player in ``world`` over the players' demonstrations (human and
+        scripted episodes; fewer steps wins a tie). ``scripted`` marks a row whose best episode
+        the scripted demonstrator drove, so a page can tell bots from people."""
         world = self._world(world)
         limit = validation.integer("limit", limit, minimum=1)
         mine = EPISODES.c.player_id
@@ -75,6 +77,7 @@ class StatsQueries(PoolBase):
                 mine.label("player_id"),
                 EPISODES.c.total_return,
                 EPISODES.c.steps,
+                EPISODES.c.source,
                 func.row_number().over(partition_by=mine, order_by=best_first).label("nth"),
                 func.count().over(partition_by=mine).label("episodes"),
                 func.sum(case((EPISODES.c.outcome == "arrived", 1), else_=0))
@@ -82,7 +85,7 @@ class StatsQueries(PoolBase):
                 .label("goals"),
             )
             .where(
-                EPISODES.c.source == "human",
+                EPISODES.c.source.in_(DEMO_SOURCES),
                 EPISODES.c.world == world,
                 EPISODES.c.outcome.in_(RANKED_OUTCOMES),
                 mine.is_not(None),
@@ -107,6 +110,7 @@ class StatsQueries(PoolBase):
                 steps=int(row.steps),
                 goals=int(row.goals),
                 episodes=int(row.episodes),
+                scripted=row.source == "scripted",
             )
             for rank, row in enumerate(rows, start=1)
         ]

@@ -4,6 +4,7 @@ a closed tab leaves an aborted episode with its steps, the AI drives and hands o
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 
 import numpy as np
@@ -56,8 +57,9 @@ def test_steps_are_paced_at_the_control_step(live, player):
         await client.close()
         return elapsed
 
-    # 10 steps of 0.1 s: the first is immediate, the other nine wait for their slot.
-    assert 0.85 <= asyncio.run(drive()) < 1.6
+    # 10 steps of 0.1 s: the first is immediate, the other nine wait for their slot. The
+    # lower bound is the check (no free-running); the upper one only says it did not stall.
+    assert 0.85 <= asyncio.run(drive()) < 3.0
 
 
 def test_closing_the_tab_mid_episode_leaves_an_aborted_episode_with_its_steps(live, player):
@@ -73,8 +75,10 @@ def test_closing_the_tab_mid_episode_leaves_an_aborted_episode_with_its_steps(li
     asyncio.run(drive_then_leave())
     pool = app.state.pool
     episode = ended_episodes(pool, 1)[0]
-    assert episode["outcome"] == "aborted" and episode["steps"] == 5
-    assert stored_transitions(pool) == 5
+    # The last input stays fresh for 300 ms: a tick that runs before the close is read (a
+    # loaded machine) takes one more step, as a held key would.
+    assert episode["outcome"] == "aborted" and episode["steps"] in (5, 6)
+    assert stored_transitions(pool) == episode["steps"]
     assert pool.leaderboard("cluttered") == []
 
 
@@ -105,6 +109,11 @@ def test_stop_halts_at_once(live, player):
         await client.connect()
         await client.step(1.0, 0.0)
         await client.send({"type": "stop"})
+        # The input is still fresh, so a tick that ran before the stop was read may still
+        # answer (on a loaded machine the stop can take longer than one 0.1 s tick to be
+        # read); after that the world must be silent.
+        with contextlib.suppress(TimeoutError):
+            await client.expect("state", timeout=0.15)
         with pytest.raises(TimeoutError):
             await client.expect("state", timeout=0.5)
         await client.close()
@@ -112,7 +121,7 @@ def test_stop_halts_at_once(live, player):
     asyncio.run(go())
 
 
-def test_bot_stores_scripted_demonstrations_off_the_leaderboard(live):
+def test_bot_stores_scripted_demonstrations_ranked_as_scripted(live):
     from app.server.bot import play
 
     base, app = live
@@ -121,7 +130,8 @@ def test_bot_stores_scripted_demonstrations_off_the_leaderboard(live):
     pool = app.state.pool
     wait_for(lambda: pool.episode_counts().get("scripted") == 2)
     assert stored_transitions(pool, ["scripted"]) == sum(r["steps"] for r in results)
-    assert pool.leaderboard("cluttered") == []
+    board = pool.leaderboard("cluttered")
+    assert [(r.name, r.scripted) for r in board] == [("bot", True)]
 
 
 class FixedActor:

@@ -31,11 +31,11 @@ def short_missions(monkeypatch):
 
 
 def play_as_player(base: str, name: str, world: str) -> dict:
-    """A player whose keys are pressed by the scripted demonstrator: stored as human play."""
+    """The scripted demonstrator playing as a named player (``navcoach bot``'s path)."""
     player = create_player(base, name)
 
     async def play() -> dict:
-        client = GameClient(base, player["token"], world=world, driver="human")
+        client = GameClient(base, player["token"], world=world, driver="scripted")
         await client.connect()
         try:
             return await client.play_episode(ScriptedDemonstrator())
@@ -58,10 +58,10 @@ def test_leaderboard_shows_scripted_players_and_refreshes(tmp_path, short_missio
     ):
         first = play_as_player(base, "robo-ada", "corridor")
         page.goto(f"{base}/leaderboard?world=corridor")
-        row = row_of(page, "robo-ada")
+        row = row_of(page, "robo-ada (scripted bot)")
         row.wait_for(timeout=PAGE_TIMEOUT_MS)
         cells = row.locator("td").all_inner_texts()
-        assert cells[0] == "1" and cells[1] == "robo-ada"
+        assert cells[0] == "1" and cells[1] == "robo-ada (scripted bot)"
         # the page rounds the stored float32 sum; the game reports the same sum unrounded
         assert abs(float(cells[2]) - first["return"]) <= ROUNDING and cells[3] == str(
             first["steps"]
@@ -69,8 +69,13 @@ def test_leaderboard_shows_scripted_players_and_refreshes(tmp_path, short_missio
         assert cells[4] == str(int(first["outcome"] == "arrived")) and cells[5] == "1"
 
         second = play_as_player(base, "robo-bob", "corridor")
-        row_of(page, "robo-bob").wait_for(timeout=PAGE_TIMEOUT_MS)  # no reload: it refreshed
-        names = [r.split("\t")[1] for r in page.locator("#board tbody tr").all_inner_texts()]
+        row_of(page, "robo-bob (scripted bot)").wait_for(
+            timeout=PAGE_TIMEOUT_MS
+        )  # no reload: it refreshed
+        names = [
+            r.split("\t")[1].removesuffix(" (scripted bot)")
+            for r in page.locator("#board tbody tr").all_inner_texts()
+        ]
         better_first = sorted(
             [("robo-ada", first["return"]), ("robo-bob", second["return"])], key=lambda p: -p[1]
         )

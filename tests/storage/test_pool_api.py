@@ -165,15 +165,22 @@ def test_leaderboard_best_return_per_player_ties_by_fewer_steps(pool):
     _play(pool, cy, "cluttered", [4.0], "arrived")
     _play(pool, cy, "corridor", [99.0], "arrived")  # other world
     _play(pool, cy, "cluttered", [50.0], "aborted")  # aborted: not ranked
+    bot = pool.create_player("bot").id
+    scripted = start(pool, "scripted", player_id=bot)
+    pool.append_steps(scripted, **{**make_steps(1), "rewards": np.array([7.0], np.float32)})
+    pool.end_episode(scripted, "arrived")  # the demonstrator's play ranks, marked scripted
     agent = start(pool, "agent")
     pool.append_steps(agent, **{**make_steps(1), "rewards": np.array([500.0], np.float32)})
-    pool.end_episode(agent, "arrived")  # not human: not ranked
+    pool.end_episode(agent, "arrived")  # not a demonstration: not ranked
 
     board = pool.leaderboard("cluttered")
-    assert [(r.rank, r.name, r.best_return, r.steps, r.goals, r.episodes) for r in board] == [
-        (1, "ada", 10.0, 2, 1, 2),
-        (2, "bob", 10.0, 4, 0, 1),
-        (3, "cy", 4.0, 1, 1, 1),
+    assert [
+        (r.rank, r.name, r.best_return, r.steps, r.goals, r.episodes, r.scripted) for r in board
+    ] == [
+        (1, "ada", 10.0, 2, 1, 2, False),
+        (2, "bob", 10.0, 4, 0, 1, False),
+        (3, "bot", 7.0, 1, 1, 1, True),
+        (4, "cy", 4.0, 1, 1, 1, False),
     ]
     assert [r.name for r in pool.leaderboard("corridor")] == ["cy"]
     assert len(pool.leaderboard("cluttered", limit=2)) == 2

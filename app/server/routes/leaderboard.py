@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
 from app.server.errors import NotFound
 from app.server.pages import page, world_names
@@ -24,6 +24,7 @@ class LeaderboardRowOut(BaseModel):
     steps: int
     goals: int
     episodes: int
+    scripted: bool = Field(description="the best episode was the scripted demonstrator's")
 
 
 class LeaderboardOut(BaseModel):
@@ -50,7 +51,8 @@ def leaderboard_worlds() -> WorldsOut:
 def leaderboard(
     world: str, request: Request, limit: Annotated[int, Query(ge=1, le=MAX_ROWS)] = 50
 ) -> LeaderboardOut:
-    """Human players ranked by their best episode return in ``world``."""
+    """Players ranked by their best demonstration's return in ``world`` (human play and the
+    scripted demonstrator's, which is marked ``scripted``)."""
     if world not in world_names():
         raise NotFound(f"world {world!r} does not exist; known worlds: {world_names()}")
     rows = request.app.state.pool.leaderboard(world, limit=limit)
