@@ -57,9 +57,11 @@ def test_steps_are_paced_at_the_control_step(live, player):
         await client.close()
         return elapsed
 
-    # 10 steps of 0.1 s: the first is immediate, the other nine wait for their slot. The
-    # lower bound is the check (no free-running); the upper one only says it did not stall.
-    assert 0.85 <= asyncio.run(drive()) < 3.0
+    # 10 steps of 0.1 s: the first is immediate, the other nine wait for their slot (the
+    # tick loop keeps absolute slots, so one late tick is followed by a quick one). The
+    # lower bound is the check (free-running would take ~10 ms); the upper one only says it
+    # did not stall.
+    assert 0.7 <= asyncio.run(drive()) < 3.0
 
 
 def test_closing_the_tab_mid_episode_leaves_an_aborted_episode_with_its_steps(live, player):
