@@ -35,6 +35,22 @@ def sqlite_pool(tmp_path):
     pool.close()
 
 
+def make_trainer(pool, run_id, preset, config, steps, seed, root) -> Trainer:
+    """A trainer in the cluttered world with short episodes and no progress output."""
+    return Trainer(
+        pool,
+        run_id,
+        "cluttered",
+        preset,
+        config,
+        steps,
+        seed=seed,
+        checkpoint_root=root,
+        env_config=SHORT_ENV,
+        progress=False,
+    )
+
+
 def own_transitions(pool, run_id):
     return sum(len(b) for b in pool.read_transitions(0, sources=["agent"], run_id=run_id))
 
@@ -45,18 +61,7 @@ def test_ddpgfd_run_learns_from_demos_and_records_everything(sqlite_pool, tmp_pa
     demos = store_scripted_episode(pool, seed=1) + store_scripted_episode(pool, seed=2)
     config = tiny_config()
     run_id = pool.create_run("cluttered", "ddpgfd", config.to_dict())
-    trainer = Trainer(
-        pool,
-        run_id,
-        "cluttered",
-        "ddpgfd",
-        config,
-        240,
-        seed=3,
-        checkpoint_root=tmp_path / "ckpt",
-        env_config=SHORT_ENV,
-        progress=False,
-    )
+    trainer = make_trainer(pool, run_id, "ddpgfd", config, 240, 3, tmp_path / "ckpt")
     assert trainer.run() == "finished"
     assert trainer.buffer.n_demo == demos
     assert own_transitions(pool, run_id) == 240 == trainer.env_steps
@@ -78,18 +83,7 @@ def test_ddpgfd_run_learns_from_demos_and_records_everything(sqlite_pool, tmp_pa
 def test_demonstrations_recorded_during_a_run_join_the_buffer(pool, tmp_path):
     first = store_scripted_episode(pool, seed=1)
     run_id = pool.create_run("cluttered", "ddpgfd", {})
-    trainer = Trainer(
-        pool,
-        run_id,
-        "cluttered",
-        "ddpgfd",
-        tiny_config(),
-        10,
-        seed=0,
-        checkpoint_root=tmp_path,
-        env_config=SHORT_ENV,
-        progress=False,
-    )
+    trainer = make_trainer(pool, run_id, "ddpgfd", tiny_config(), 10, 0, tmp_path)
     trainer.resume()
     assert trainer.buffer.n_demo == first
     second = store_scripted_episode(pool, seed=2)
@@ -101,18 +95,7 @@ def test_demonstrations_recorded_during_a_run_join_the_buffer(pool, tmp_path):
 def test_ddpg_preset_ignores_demonstrations(pool, tmp_path):
     store_scripted_episode(pool, seed=1)
     run_id = pool.create_run("cluttered", "ddpg", {})
-    trainer = Trainer(
-        pool,
-        run_id,
-        "cluttered",
-        "ddpg",
-        tiny_config("ddpg"),
-        10,
-        seed=0,
-        checkpoint_root=tmp_path,
-        env_config=SHORT_ENV,
-        progress=False,
-    )
+    trainer = make_trainer(pool, run_id, "ddpg", tiny_config("ddpg"), 10, 0, tmp_path)
     trainer.resume()
     assert trainer.buffer.n_demo == 0 and trainer.buffer.alpha == 0.0
 
@@ -120,56 +103,12 @@ def test_ddpg_preset_ignores_demonstrations(pool, tmp_path):
 def test_resume_rebuilds_own_steps_only_and_refuses_a_changed_configuration(pool, tmp_path):
     run_id = pool.create_run("cluttered", "ddpg", {})
     config = tiny_config("ddpg", checkpoint_every=20, eval_every=0)
-    Trainer(
-        pool,
-        run_id,
-        "cluttered",
-        "ddpg",
-        config,
-        20,
-        seed=0,
-        checkpoint_root=tmp_path,
-        env_config=SHORT_ENV,
-        progress=False,
-    ).run()
+    make_trainer(pool, run_id, "ddpg", config, 20, 0, tmp_path).run()
     other = pool.create_run("cluttered", "ddpg", {})  # another run's steps must not leak in
-    Trainer(
-        pool,
-        other,
-        "cluttered",
-        "ddpg",
-        config,
-        20,
-        seed=1,
-        checkpoint_root=tmp_path,
-        env_config=SHORT_ENV,
-        progress=False,
-    ).run()
-    same = Trainer(
-        pool,
-        run_id,
-        "cluttered",
-        "ddpg",
-        config,
-        40,
-        seed=0,
-        checkpoint_root=tmp_path,
-        env_config=SHORT_ENV,
-        progress=False,
-    )
+    make_trainer(pool, other, "ddpg", config, 20, 1, tmp_path).run()
+    same = make_trainer(pool, run_id, "ddpg", config, 40, 0, tmp_path)
     assert "resumed from step-00000020; 20 own steps" in same.resume()
     assert len(same.buffer) == 20
-    again = Trainer(
-        pool,
-        run_id,
-        "cluttered",
-        "ddpg",
-        config.replace(hidden=64),
-        40,
-        seed=0,
-        checkpoint_root=tmp_path,
-        env_config=SHORT_ENV,
-        progress=False,
-    )
+    again = make_trainer(pool, run_id, "ddpg", config.replace(hidden=64), 40, 0, tmp_path)
     with pytest.raises(ValueError, match="hidden"):
         again.resume()
