@@ -153,6 +153,8 @@ class ServerProcess:
 class PhaseResult:
     players: int
     seconds: float
+    window: float
+    """Seconds the players held keys; rates are per this window."""
     rates: list[float]
     latency_ms: np.ndarray
     round_trip_ms: np.ndarray
@@ -198,12 +200,16 @@ async def _phase(url: str, seats: list[Seat], seconds: float, pid: int | None):
         task.result()  # re-raise a client's failure
     steps = [c.states - before for c, before in zip(clients, states_before, strict=True)]
     elapsed = time.monotonic() - started
+    # Rates are over the phase's own window: a client that takes long to hang up after it
+    # (its listener waiting out a receive) must not dilute what the server delivered.
+    window = min(elapsed, seconds)
     after = sample(pid) if pid else None
     records = [r for c in clients for r in c.records]
     return PhaseResult(
         players=len(clients),
         seconds=elapsed,
-        rates=[n / elapsed for n in steps],
+        window=window,
+        rates=[n / window for n in steps],
         latency_ms=np.array([(r.received - max(r.sent, r.due)) * 1000 for r in records]),
         round_trip_ms=np.array([(r.received - r.sent) * 1000 for r in records]),
         steps_seen=sum(steps),
@@ -352,7 +358,8 @@ def _report(results: dict, stored: int | None, n: int, max_players_note: str) ->
         "",
         f"Load average when the run ended: {load} on {os.cpu_count()} cores (this machine is "
         "shared: other work ran beside the bench).",
-        f"Each phase ran {many.seconds:.0f} s. Players are the scripted demonstrator joining as "
+        f"Each phase held keys for {many.window:.0f} s (steps/s are over that window; "
+        f"the crowd phase took {many.seconds:.0f} s until every client had hung up). Players are the scripted demonstrator joining as "
         "`scripted` drivers through `/ws/control` and holding keys (an input every 0.1 s on the "
         "newest observation), each with its 3-D view open through the relay; all clients run in "
         "the bench process on the server's machine, so they compete with it for the cores.",
