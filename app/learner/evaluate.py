@@ -12,7 +12,6 @@ import json
 import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -119,12 +118,9 @@ def pool_recorder(pool, world: str) -> Callable[[int, list, str], None]:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--checkpoint",
-        required=True,
-        type=Path,
-        help="actor.pt or the checkpoint directory holding it",
-    )
+    from app.learner.policy import add_checkpoint_argument  # torch only for the command
+
+    add_checkpoint_argument(parser)
     parser.add_argument("--world", default=None, help="world to evaluate in (default: card's)")
     parser.add_argument("--missions", type=int, default=20, help="number of missions")
     parser.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="first mission seed")

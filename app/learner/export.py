@@ -15,7 +15,7 @@ from pathlib import Path
 import onnx
 import torch
 
-from app.learner.policy import load_policy
+from app.learner.policy import add_checkpoint_argument, load_policy
 
 CARD_KEY = "model_card"
 TORCHSCRIPT_FILE = "actor.ts"
@@ -26,12 +26,7 @@ FORMATS = ("torchscript", "onnx", "state_dict")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--checkpoint",
-        required=True,
-        type=Path,
-        help="actor.pt or the checkpoint directory holding it",
-    )
+    add_checkpoint_argument(parser)
     parser.add_argument("--out", required=True, type=Path, help="directory for the exports")
 
 

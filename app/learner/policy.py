@@ -97,3 +97,13 @@ def load_policy(path: str | Path) -> Policy:
     actor = Actor(int(card["hidden"]))
     actor.load_state_dict(data["state_dict"])
     return Policy(actor, card)
+
+
+def add_checkpoint_argument(parser) -> None:
+    """``--checkpoint``, as every command that loads an actor takes it (see ``load_policy``)."""
+    parser.add_argument(
+        "--checkpoint",
+        required=True,
+        type=Path,
+        help="actor.pt or the checkpoint directory holding it",
+    )

@@ -136,14 +136,7 @@ class Trainer:
         """Restore the buffer from the pool and the networks from the newest checkpoint."""
         episode_ids: set[int] = set()
         for batch in self.pool.read_transitions(0, sources=[AGENT_SOURCE], run_id=self.run_id):
-            self.buffer.add(
-                batch.obs,
-                batch.actions,
-                batch.rewards,
-                batch.next_obs,
-                batch.terminated,
-                np.zeros(len(batch), dtype=bool),
-            )
+            self._buffer_batch(batch, is_demo=False)
             self.rewards.extend(batch.rewards.tolist())
             self.env_steps += len(batch)
             episode_ids.update(batch.episode_ids.tolist())
@@ -199,15 +192,19 @@ class Trainer:
         for batch in self.pool.read_transitions(
             self.demo_watermark, sources=self.demo_sources, world=self.world
         ):
-            self.buffer.add(
-                batch.obs,
-                batch.actions,
-                batch.rewards,
-                batch.next_obs,
-                batch.terminated,
-                np.ones(len(batch), dtype=bool),
-            )
+            self._buffer_batch(batch, is_demo=True)
             self.demo_watermark = int(batch.ids[-1])
+
+    def _buffer_batch(self, batch, *, is_demo: bool) -> None:
+        """Copy one chunk read from the pool into the replay buffer."""
+        self.buffer.add(
+            batch.obs,
+            batch.actions,
+            batch.rewards,
+            batch.next_obs,
+            batch.terminated,
+            np.full(len(batch), is_demo),
+        )
 
     # -- self-play -------------------------------------------------------------------------
 
