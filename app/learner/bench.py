@@ -2,9 +2,11 @@
 
 Each figure is measured beside its baseline in the same run, on the same data:
 - updates/s of :meth:`DDPGAgent.update` (which also computes the new priorities) against a
-  straightforward PyTorch DDPG update of the same networks (CleanRL style: plain Adam, a
-  Python loop for the soft update, actor loss backpropagated through the unfrozen critic),
-  and against that same baseline extended with the DDPGfD priority by ``autograd.grad``;
+  straightforward PyTorch DDPG update of the same networks (CleanRL style: textbook
+  ``nn.Sequential`` actor and a critic that concatenates ``[h, a]``, holding the agent's own
+  weights; plain Adam, a Python loop for the soft update, actor loss backpropagated through
+  the unfrozen critic), and against that same baseline extended with the DDPGfD priority by
+  ``autograd.grad``;
 - PER sample + priority update at capacity 1,000,000 in transitions/s, against the released
   code's approach (``np.random.choice`` over the renormalised ``p^alpha`` array).
 """
@@ -23,6 +25,7 @@ import torch
 from app.game.layout import ACT_DIM, OBS_DIM
 from app.learner.config import LearnerConfig
 from app.learner.ddpg import DDPGAgent, td_target
+from app.learner.networks import Actor, Critic
 from app.learner.replay import Batch, ReplayBuffer
 
 UPDATE_TARGET = 1.3
@@ -57,15 +60,53 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
 
 
+class PlainActor(torch.nn.Module):
+    """The paper's actor as a tutorial writes it (out-of-place ReLUs)."""
+
+    def __init__(self, actor: Actor):
+        super().__init__()
+        layers = [copy.deepcopy(m) for m in actor.body if isinstance(m, torch.nn.Linear)]
+        self.body = torch.nn.Sequential(
+            *(m for layer in layers[:-1] for m in (layer, torch.nn.ReLU())), layers[-1]
+        )
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        z = self.body(obs)
+        return torch.cat([torch.sigmoid(z[..., :1]), torch.tanh(z[..., 1:])], dim=-1)
+
+
+class PlainCritic(torch.nn.Module):
+    """The paper's critic as a tutorial writes it: the second layer is one ``Linear`` of the
+    concatenation ``[h, a]``, holding ``critic``'s two merge matrices side by side."""
+
+    def __init__(self, critic: Critic):
+        super().__init__()
+        hidden, act_dim = critic.merge_state.in_features, critic.merge_action.in_features
+        self.state_in = copy.deepcopy(critic.state_in)
+        self.merge = torch.nn.Linear(hidden + act_dim, hidden)
+        with torch.no_grad():
+            self.merge.weight.copy_(
+                torch.cat([critic.merge_state.weight, critic.merge_action.weight], dim=1)
+            )
+            self.merge.bias.copy_(critic.merge_state.bias)
+        self.third = copy.deepcopy(critic.third)
+        self.q_out = copy.deepcopy(critic.q_out)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        h = torch.relu(self.state_in(obs))
+        h = torch.relu(self.merge(torch.cat([h, action], dim=-1)))
+        return self.q_out(torch.relu(self.third(h))).squeeze(-1)
+
+
 class BaselineDDPG:
     """The update as most tutorials write it, on the same networks and optimiser settings."""
 
     def __init__(self, agent: DDPGAgent, with_priorities: bool):
         self.cfg = agent.config
-        self.actor = copy.deepcopy(agent.actor)
-        self.critic = copy.deepcopy(agent.critic)
-        self.actor_target = copy.deepcopy(agent.actor_target)
-        self.critic_target = copy.deepcopy(agent.critic_target)
+        self.actor = PlainActor(agent.actor)
+        self.critic = PlainCritic(agent.critic)
+        self.actor_target = PlainActor(agent.actor_target).requires_grad_(False)
+        self.critic_target = PlainCritic(agent.critic_target).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=self.cfg.critic_lr)
         self.with_priorities = with_priorities

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+import torch
 
 from app.learner import bench
 
@@ -13,6 +14,16 @@ def test_per_bench_measures_both_variants():
     buf = bench._filled_buffer(20_000)
     r = bench.bench_per(20_000, 64, 0.2, 1, buf)
     assert r["navcoach"].cpu > 0 and r["released"].wall > 0
+
+
+def test_plain_networks_compute_what_the_agent_networks_do():
+    agent = bench.DDPGAgent(bench.LearnerConfig(hidden=16, batch_size=8), seed=0)
+    batch = bench._random_batch(8, np.random.default_rng(0))
+    plain_actor, plain_critic = bench.PlainActor(agent.actor), bench.PlainCritic(agent.critic)
+    torch.testing.assert_close(plain_actor(batch.obs), agent.actor(batch.obs))
+    torch.testing.assert_close(
+        plain_critic(batch.obs, batch.actions), agent.critic(batch.obs, batch.actions)
+    )
 
 
 def test_update_bench_and_baseline_agree_on_the_priorities():
