@@ -61,6 +61,10 @@ class LearnerConfig:
     """Added to the priority of demonstration transitions only (released code: 0.4)."""
     use_demos: bool = True
     """Load human and scripted transitions from the pool as permanent demonstrations."""
+    demo_pretrain_updates: int = 0
+    """Gradient steps on the demonstrations alone before the first self-play step (DQfD's
+    pre-training phase). 0 is the paper's method, which has none; they cost no environment
+    steps, only wall-clock."""
 
     # exploration
     noise: str = "gaussian"
@@ -131,6 +135,7 @@ class LearnerConfig:
             "per_alpha",
             "per_lambda",
             "per_eps_demo",
+            "demo_pretrain_updates",
             "noise_sigma",
             "noise_sigma_final",
             "eval_every",

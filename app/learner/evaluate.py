@@ -11,7 +11,7 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -124,6 +124,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--world", default=None, help="world to evaluate in (default: card's)")
     parser.add_argument("--missions", type=int, default=20, help="number of missions")
     parser.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="first mission seed")
+    parser.add_argument(
+        "--episode-steps",
+        type=int,
+        default=None,
+        help=f"control steps before a mission times out (default {EnvConfig().max_steps})",
+    )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument(
         "--database-url", default=None, help="also store the missions in this pool as source 'eval'"
@@ -148,8 +154,15 @@ def format_table(result: EvalResult) -> str:
 def run(args: argparse.Namespace) -> int:
     from app.learner.policy import load_policy
 
+    if args.missions < 1:
+        raise ValueError(f"--missions must be at least 1, got {args.missions}")
+    if args.episode_steps is not None and args.episode_steps < 1:
+        raise ValueError(f"--episode-steps must be at least 1, got {args.episode_steps}")
     policy = load_policy(args.checkpoint)
     world = args.world or policy.card["world"]
+    env_config = EnvConfig()
+    if args.episode_steps is not None:
+        env_config = replace(env_config, max_steps=args.episode_steps)
     pool = None
     if args.database_url:
         from app.storage.pool import Pool
@@ -161,6 +174,7 @@ def run(args: argparse.Namespace) -> int:
             world,
             args.missions,
             args.seed,
+            env_config=env_config,
             record=pool_recorder(pool, world) if pool else None,
             progress=not args.json,
         )

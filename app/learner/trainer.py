@@ -129,6 +129,8 @@ class Trainer:
         self.episode: _Episode | None = None
         self.stop_requested = False
         self.last_checkpoint_step = -1
+        self._started = time.monotonic()
+        self._trained_before = 0.0  # seconds of earlier starts of this run, from its checkpoint
 
     # -- set-up and resume ------------------------------------------------------------------
 
@@ -172,6 +174,7 @@ class Trainer:
             self.update_credit = state["update_credit"]
             torch.set_rng_state(state["torch_rng"])
             self.last_checkpoint_step = state["env_steps"]
+            self._trained_before = float(state.get("trained_s", 0.0))
             how = f"resumed from {latest.name}"
         self._tail_demos()
         return (
@@ -271,13 +274,46 @@ class Trainer:
         self.update_credit += cfg.updates_per_step
         while self.update_credit >= 1.0:
             self.update_credit -= 1.0
-            beta = cfg.per_beta0 + (1.0 - cfg.per_beta0) * min(
-                1.0, self.env_steps / cfg.per_beta_steps
-            )
-            batch = self.buffer.sample(cfg.batch_size, beta)
-            stats = self.agent.update(batch)
-            self.buffer.update_priorities(batch.indices, stats.priorities)
-            window.add(stats)
+            self._gradient_step(window)
+
+    def _gradient_step(self, window: _Window) -> None:
+        cfg = self.config
+        beta = cfg.per_beta0 + (1.0 - cfg.per_beta0) * min(1.0, self.env_steps / cfg.per_beta_steps)
+        batch = self.buffer.sample(cfg.batch_size, beta)
+        stats = self.agent.update(batch)
+        self.buffer.update_priorities(batch.indices, stats.priorities)
+        window.add(stats)
+
+    def _pretrain_on_demos(self) -> bool:
+        """``demo_pretrain_updates`` gradient steps before any self-play, on a fresh run only
+        (a resumed run has them in its checkpoint); a checkpoint at step 0 keeps them.
+        Returns False when a stop request cut it short."""
+        n, cfg = self.config.demo_pretrain_updates, self.config
+        if not n or self.env_steps or self.last_checkpoint_step >= 0:
+            return True
+        if self.buffer.n_demo < cfg.batch_size:
+            self._say(f"no pre-training: {self.buffer.n_demo} demonstrations < one batch")
+            return True
+        window, next_report = _Window(time.monotonic()), time.monotonic() + cfg.heartbeat_s
+        for done in range(1, n + 1):
+            if self.stop_requested:
+                return False
+            self._gradient_step(window)
+            if time.monotonic() >= next_report or done == n:
+                next_report = time.monotonic() + cfg.heartbeat_s
+                message = f"pre-training on {self.buffer.n_demo} demonstrations: {done}/{n} updates"
+                self.pool.heartbeat(self.run_id, "running", step=0, message=message)
+                self._say(message)
+        self.checkpoint(run_eval=False)
+        return True
+
+    def _say(self, message: str) -> None:
+        if self.progress:
+            print(f"run {self.run_id}: {message}", file=sys.stderr)
+
+    def _elapsed(self) -> float:
+        """Seconds this run's learner has run, summed over its starts (pauses excluded)."""
+        return self._trained_before + time.monotonic() - self._started
 
     # -- reporting --------------------------------------------------------------------------
 
@@ -320,6 +356,7 @@ class Trainer:
     def checkpoint(self, run_eval: bool) -> Path:
         """Save a checkpoint at the current step (after writing pending steps to the pool)."""
         self._flush()
+        trained_s = self._elapsed()
         eval_results = None
         if run_eval and self.config.eval_missions > 0:
             done = []
@@ -340,7 +377,8 @@ class Trainer:
                 env_config=self.env_config,
                 record=alive,
             )
-            eval_results = result.to_dict()
+            # what the learner had spent when this evaluation began (earlier ones included)
+            eval_results = {**result.to_dict(), "trained_s": round(trained_s, 1)}
             self.pool.add_metrics(self.run_id, self.env_steps, result.metrics())
         card = model_card(
             hidden=self.config.hidden,
@@ -359,6 +397,7 @@ class Trainer:
             "update_credit": self.update_credit,
             "torch_rng": torch.get_rng_state(),
             "env_steps": self.env_steps,
+            "trained_s": self._elapsed(),
             "episodes": self.episodes,
             "demo_watermark": self.demo_watermark,
             "config": self.config.to_dict(),
@@ -379,12 +418,14 @@ class Trainer:
     def run(self) -> str:
         """Train until ``total_steps``; returns the final status ("finished" or "stopped")."""
         cfg = self.config
+        self._started = time.monotonic()
         message = self.resume()
         self.pool.heartbeat(
             self.run_id, "running", step=self.env_steps, message=message, pid=os.getpid()
         )
-        if self.progress:
-            print(f"run {self.run_id}: {message}", file=sys.stderr)
+        self._say(message)
+        if not self._pretrain_on_demos():
+            return "stopped"  # nothing saved: a restart pre-trains from scratch
         self.env = NavEnv(self.world, self.env_config)
         now = time.monotonic()
         window, next_poll, next_report = _Window(now), now + cfg.pool_poll_s, now + cfg.heartbeat_s

@@ -74,3 +74,26 @@ def test_eval_command_prints_json(tmp_path, capsys):
     assert result["arrivals"] + result["collisions"] + result["timeouts"] == 2
     assert pool.episode_counts("cluttered")["eval"] == 2
     pool.close()
+
+
+def test_eval_command_episode_steps_sets_the_time_limit(tmp_path, capsys):
+    path = tmp_path / "actor.pt"
+    save_actor(
+        path, Actor(16), model_card(hidden=16, world="cluttered", steps=0, run_id=None, preset=None)
+    )
+    rc = main(
+        ["eval", "--checkpoint", str(path), "--missions", "2", "--episode-steps", "3", "--json"]
+    )
+    assert rc == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["timeouts"] + result["collisions"] == 2  # nothing arrives within 3 steps
+
+
+@pytest.mark.parametrize("argv", [["--episode-steps", "0"], ["--missions", "0"]])
+def test_eval_command_refuses_bad_counts(tmp_path, capsys, argv):
+    path = tmp_path / "actor.pt"
+    save_actor(
+        path, Actor(16), model_card(hidden=16, world="cluttered", steps=0, run_id=None, preset=None)
+    )
+    assert main(["eval", "--checkpoint", str(path), *argv]) == 2
+    assert "must be at least 1" in capsys.readouterr().err

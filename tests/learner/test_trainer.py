@@ -112,3 +112,39 @@ def test_resume_rebuilds_own_steps_only_and_refuses_a_changed_configuration(pool
     again = make_trainer(pool, run_id, "ddpg", config.replace(hidden=64), 40, 0, tmp_path)
     with pytest.raises(ValueError, match="hidden"):
         again.resume()
+
+
+def test_pretraining_runs_once_on_the_demonstrations_before_self_play(pool, tmp_path):
+    store_scripted_episode(pool, seed=1)
+    store_scripted_episode(pool, seed=2)
+    config = tiny_config(demo_pretrain_updates=7, eval_every=0, checkpoint_every=20)
+    run_id = pool.create_run("cluttered", "ddpgfd", config.to_dict())
+    trainer = make_trainer(pool, run_id, "ddpgfd", config, 20, 0, tmp_path)
+    assert trainer.run() == "finished"
+    assert [c["step"] for c in pool.checkpoints(run_id)] == [0, 20]
+    at_zero = load_state(latest_checkpoint(tmp_path, run_id).with_name("step-00000000"))
+    assert at_zero["agent"]["updates"] == 7  # all before the first self-play step
+    # resumed with more steps: the pre-training is in the checkpoint, not done again
+    again = make_trainer(pool, run_id, "ddpgfd", config, 40, 0, tmp_path)
+    updates_before = load_state(latest_checkpoint(tmp_path, run_id))["agent"]["updates"]
+    assert again.run() == "finished"
+    assert again.agent.updates - updates_before == pytest.approx(20 * 0.5, abs=1)
+
+
+def test_pretraining_needs_a_batch_of_demonstrations(pool, tmp_path):
+    config = tiny_config(demo_pretrain_updates=5, eval_every=0, checkpoint_every=10)
+    run_id = pool.create_run("cluttered", "ddpgfd", config.to_dict())
+    trainer = make_trainer(pool, run_id, "ddpgfd", config, 10, 0, tmp_path)
+    assert trainer.run() == "finished"  # no demos: says so and trains as usual
+    assert [c["step"] for c in pool.checkpoints(run_id)] == [10]
+
+
+def test_training_seconds_add_up_over_restarts(pool, tmp_path):
+    config = tiny_config("ddpg", eval_every=20, checkpoint_every=20, eval_missions=1)
+    run_id = pool.create_run("cluttered", "ddpg", config.to_dict())
+    make_trainer(pool, run_id, "ddpg", config, 20, 0, tmp_path).run()
+    first = pool.checkpoints(run_id)[-1]["eval_results"]["trained_s"]
+    make_trainer(pool, run_id, "ddpg", config, 40, 0, tmp_path).run()
+    second = pool.checkpoints(run_id)[-1]["eval_results"]["trained_s"]
+    state = load_state(latest_checkpoint(tmp_path, run_id))
+    assert 0 < first < second <= state["trained_s"]
