@@ -40,6 +40,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="learner config override for every run (for ablations; changes the experiment tag)",
     )  # fmt: skip
     parser.add_argument(
+        "--variant", dest="variants", action="append", default=[], metavar="NAME=PRESET[,K=V...]",
+        help="an ablation trained beside ddpg and ddpgfd on the same seeds, e.g. "
+        "fd-pretrain=ddpgfd,demo_pretrain_updates=2000 (repeatable)",
+    )  # fmt: skip
+    parser.add_argument(
         "--report-only", action="store_true", help="rewrite the results from what is in the pool"
     )
 
@@ -66,7 +71,10 @@ def run(args: argparse.Namespace) -> int:
         jobs=args.jobs or defaults.jobs,
         data_dir=(args.data_dir or Path("data") / f"experiment-{args.world}").resolve(),
         learner_overrides=tuple(args.overrides),
+        variants=tuple(runner.parse_variant(v) for v in args.variants),
     )
+    if len({m.name for m in config.methods}) != len(config.methods):
+        raise ValueError("--variant names must differ from each other")
     for name in ("seeds", "steps", "eval_every", "demo_transitions", "jobs"):
         if getattr(config, name) < 1:
             raise ValueError(f"{name} must be at least 1, got {getattr(config, name)}")
@@ -90,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
         mode=args.mode
         if not (args.seeds or args.steps or args.overrides)
         else f"{args.mode} (custom)",
-        command="navcoach " + shlex.join(sys.argv[1:]),
+        # the command that produces these figures (a --report-only rewrite shows the same)
+        command="navcoach " + shlex.join(a for a in sys.argv[1:] if a != "--report-only"),
         machine=f"{machine_summary()}; {config.jobs} learners at once",
         measured=dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         demos=demos,
@@ -98,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
         runs=records,
         figures=figures,
         report=report,
+        variants={m.name: m.describe() for m in config.variants},
     )
     out = args.out / f"{config.world}.md"
     out.write_text(text)

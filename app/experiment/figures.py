@@ -10,10 +10,16 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from app.experiment.report import METHODS, RunRecord, Summary  # noqa: E402
+from app.experiment.report import RunRecord, Summary  # noqa: E402
 
-COLORS = {"ddpg": "tab:blue", "ddpgfd": "tab:red"}
 LABELS = {"ddpg": "DDPG (uniform replay, no demos)", "ddpgfd": "DDPG + PER + demos"}
+"""Legend text of the paper's two methods; a variant is labelled with its name."""
+PALETTE = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
+
+
+def _styles(methods: list[str]) -> dict[str, tuple[str, str]]:
+    """(colour, label) per method, in the summary's order (ddpg blue, ddpgfd red)."""
+    return {m: (PALETTE[i % len(PALETTE)], LABELS.get(m, m)) for i, m in enumerate(methods)}
 
 
 def write_figures(world: str, summary: Summary, runs: list[RunRecord], out: Path) -> list[Path]:
@@ -21,16 +27,16 @@ def write_figures(world: str, summary: Summary, runs: list[RunRecord], out: Path
     return [
         _curve(world, summary, "reward", "mean step reward (4000-step window)", out),
         _curve(world, summary, "q", "mean Q", out),
-        _collisions(world, runs, out),
+        _collisions(world, summary, runs, out),
     ]
 
 
 def _curve(world: str, summary: Summary, key: str, ylabel: str, out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4))
-    for m in METHODS:
+    for m, (color, label) in _styles(summary.methods).items():
         b = summary.bands[m][key]
-        ax.plot(b.steps, b.mean, color=COLORS[m], label=LABELS[m])
-        ax.fill_between(b.steps, b.low, b.high, color=COLORS[m], alpha=0.2, linewidth=0)
+        ax.plot(b.steps, b.mean, color=color, label=label)
+        ax.fill_between(b.steps, b.low, b.high, color=color, alpha=0.2, linewidth=0)
     if key == "reward" and summary.threshold is not None:
         ax.axhline(
             summary.threshold, color="grey", ls="--", lw=1, label="ddpg plateau (reach level)"
@@ -39,19 +45,19 @@ def _curve(world: str, summary: Summary, key: str, ylabel: str, out: Path) -> Pa
     return _save(fig, ax, out / f"{world}_{key}.png")
 
 
-def _collisions(world: str, runs: list[RunRecord], out: Path) -> Path:
+def _collisions(world: str, summary: Summary, runs: list[RunRecord], out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4))
-    for m in METHODS:
-        for i, run in enumerate(r for r in runs if r.preset == m):
+    for m, (color, label) in _styles(summary.methods).items():
+        for i, run in enumerate(r for r in runs if r.method == m):
             evals = sorted(run.evals, key=lambda e: e["step"])
             ax.plot(
                 [e["step"] for e in evals],
                 [e["collisions"] for e in evals],
                 marker="o",
                 ms=3,
-                color=COLORS[m],
+                color=color,
                 alpha=0.7,
-                label=LABELS[m] if i == 0 else None,
+                label=label if i == 0 else None,
             )
     ax.set(
         xlabel="environment steps",

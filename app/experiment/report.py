@@ -22,14 +22,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-METHODS = ("ddpg", "ddpgfd")
+BASELINE = "ddpg"
+"""The method whose plateau the others must reach (the paper's plain DDPG)."""
+METHODS = (BASELINE, "ddpgfd")
+"""What every experiment trains; ablation variants come after these."""
+
+
+def method_order(runs: list[RunRecord]) -> list[str]:
+    """The methods of ``runs``: the two of the paper first, then variants as they appear."""
+    seen = list(dict.fromkeys(r.method for r in runs))
+    return [m for m in METHODS if m in seen or m == BASELINE] + [
+        m for m in seen if m not in METHODS
+    ]
 
 
 @dataclass
 class RunRecord:
     """One training run of the experiment, as the report needs it."""
 
-    preset: str
+    method: str
+    """``ddpg``, ``ddpgfd`` or the name of an ablation variant."""
     seed: int
     run_id: int
     reward: list[tuple[int, float]]
@@ -99,10 +111,12 @@ def _first(evals: list[dict], ok) -> dict | None:
 
 @dataclass
 class Summary:
+    methods: list[str]
     plateau: float | None
     threshold: float | None
     steps_to_reach: dict[str, int | None]
-    ratio: float | None
+    ratios: dict[str, float | None]
+    """Per method other than ddpg: its steps to reach divided by ddpg's."""
     collision_free: dict[str, list[dict | None]]
     """Per method, per seed: the first collision-free evaluation (or None)."""
     all_arrived: dict[str, list[dict | None]]
@@ -114,15 +128,16 @@ class Summary:
 def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> Summary:
     last = max((p[0] for r in runs for p in r.reward), default=0)
     grid = np.linspace(0, last, config.grid_points) if last else np.zeros(1)
+    methods = method_order(runs)
     bands = {
         m: {
-            "reward": band([r.reward for r in runs if r.preset == m], grid),
-            "q": band([r.q for r in runs if r.preset == m], grid),
+            "reward": band([r.reward for r in runs if r.method == m], grid),
+            "q": band([r.q for r in runs if r.method == m], grid),
         }
-        for m in METHODS
+        for m in methods
     }
     plateau = threshold = None
-    ddpg = bands["ddpg"]["reward"]
+    ddpg = bands[BASELINE]["reward"]
     finite = np.isfinite(ddpg.mean)
     if finite.any():
         plateau = float(np.nanmax(ddpg.mean))
@@ -132,19 +147,23 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
         m: None
         if threshold is None
         else first_step_reaching(bands[m]["reward"], threshold, config.reach_min_step)
-        for m in METHODS
+        for m in methods
     }
-    ratio = None
-    if steps_to_reach["ddpg"] and steps_to_reach["ddpgfd"] is not None:
-        ratio = steps_to_reach["ddpgfd"] / steps_to_reach["ddpg"]
+    base = steps_to_reach[BASELINE]
+    ratios = {
+        m: steps_to_reach[m] / base if base and steps_to_reach[m] is not None else None
+        for m in methods
+        if m != BASELINE
+    }
     by_method = {
-        m: sorted((r for r in runs if r.preset == m), key=lambda r: r.seed) for m in METHODS
+        m: sorted((r for r in runs if r.method == m), key=lambda r: r.seed) for m in methods
     }
     return Summary(
+        methods=methods,
         plateau=plateau,
         threshold=threshold,
         steps_to_reach=steps_to_reach,
-        ratio=ratio,
+        ratios=ratios,
         collision_free={
             m: [first_collision_free(r.evals) for r in rs] for m, rs in by_method.items()
         },

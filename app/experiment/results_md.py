@@ -6,7 +6,7 @@ from __future__ import annotations
 import statistics
 from pathlib import Path
 
-from app.experiment.report import METHODS, ReportConfig, RunRecord, Summary
+from app.experiment.report import BASELINE, ReportConfig, RunRecord, Summary
 
 TARGET_RATIO = 0.2
 TARGET_STEPS = 25_000
@@ -25,11 +25,19 @@ def _unfinished(runs: list[RunRecord]) -> list[str]:
     if not short:
         return []
     names = ", ".join(
-        f"{r.preset} seed {r.seed} (run {r.run_id}, {r.status} at step "
+        f"{r.method} seed {r.seed} (run {r.run_id}, {r.status} at step "
         f"{r.reward[-1][0] if r.reward else 0:,})"
         for r in short
     )
     return [f"**Not every run finished**: {names}. Their curves end where they stopped.", ""]
+
+
+def _variants(variants: dict[str, str] | None) -> list[str]:
+    if not variants:
+        return []
+    lines = ["Ablation variants, trained on the same seeds, budget and demonstrations:", ""]
+    lines += [f"- `{name}`: {what}" for name, what in variants.items()]
+    return [*lines, ""]
 
 
 def render(
@@ -44,7 +52,10 @@ def render(
     runs: list[RunRecord],
     figures: list[Path],
     report: ReportConfig,
+    variants: dict[str, str] | None = None,
 ) -> str:
+    """``variants`` maps an ablation's name to what it changes (shown under the definitions)."""
+    methods = summary.methods
     seeds = sorted({r.seed for r in runs})
     missions = max((e["missions"] for r in runs for e in r.evals), default=0)
     lines = [
@@ -62,21 +73,37 @@ def render(
         f"on) its seed-mean curve is within {report.reach_tolerance:.0%} "
         "of the span of ddpg's curve below the plateau; *collision-free* is the first evaluation "
         f"({missions} seeded missions, laser noise off, deterministic actor) with no collision "
-        "(a robot that stands still passes it too, so the arrivals stand beside it); wall-clock "
-        "counts from the run's creation, with the runs sharing the machine as listed above.",
+        "(a robot that stands still passes it too, so the arrivals stand beside it); *learner "
+        "wall-clock* is the seconds the run's learner process had been running when that "
+        "evaluation began (self-play, updates, earlier evaluations and buffer rebuilds after a "
+        "restart; time when it was stopped excluded), with the runs sharing the machine as listed above.",
         "",
         *_unfinished(runs),
+        *_variants(variants),
         "## Headline",
         "",
-        "| figure | ddpg | ddpgfd | target | met |",
-        "|---|---|---|---|---|",
+        "| figure | " + " | ".join(methods) + " | target | met |",
+        "|---|" + "---|" * len(methods) + "---|---|",
     ]
-    reach = summary.steps_to_reach
-    ratio_ok = summary.ratio is not None and summary.ratio <= TARGET_RATIO
-    lines.append(
-        f"| steps to reach ddpg's plateau ({_fmt(summary.threshold, 2)} per step) | "
-        f"{_fmt(reach['ddpg'])} | {_fmt(reach['ddpgfd'])} | ratio <= {TARGET_RATIO} "
-        f"(ratio: {_fmt(summary.ratio, 2)}) | {'yes' if ratio_ok else 'no'} |"
+
+    def row(label: str, cells: list[str], target: str = "", met: str = "") -> None:
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {target} | {met} |")
+
+    def verdict(ok: dict[str, bool]) -> str:
+        """Which of the methods other than ddpg meet a target."""
+        return ", ".join(f"{m}: {'yes' if good else 'no'}" for m, good in ok.items())
+
+    others = [m for m in methods if m != BASELINE]
+    reach, ratios = summary.steps_to_reach, summary.ratios
+    row(
+        f"steps to reach ddpg's plateau ({_fmt(summary.threshold, 2)} per step)",
+        [_fmt(reach[m]) for m in methods],
+    )
+    row(
+        "ratio of steps to ddpg's",
+        ["1"] + [_fmt(ratios[m], 2) for m in others],
+        f"<= {TARGET_RATIO}",
+        verdict({m: ratios[m] is not None and ratios[m] <= TARGET_RATIO for m in others}),
     )
     free = summary.collision_free
 
@@ -87,45 +114,53 @@ def render(
             return None
         return statistics.median(found)
 
-    steps_fd, wall_fd = median_of(free, "ddpgfd", "step"), median_of(free, "ddpgfd", "wall_s")
-    free_ok = steps_fd is not None and steps_fd <= TARGET_STEPS and wall_fd <= TARGET_WALL_S
-    lines.append(
-        f"| first evaluation with no collision in its {missions} missions, median step over seeds | "
-        f"{_fmt(median_of(free, 'ddpg', 'step'))} | {_fmt(steps_fd)} | <= {TARGET_STEPS:,} steps | "
-        f"{'yes' if steps_fd is not None and steps_fd <= TARGET_STEPS else 'no'} |"
+    free_steps = {m: median_of(free, m, "step") for m in methods}
+    free_wall = {m: median_of(free, m, "wall_s") for m in methods}
+    row(
+        f"first evaluation with no collision in its {missions} missions, median step over seeds",
+        [_fmt(free_steps[m]) for m in methods],
+        f"<= {TARGET_STEPS:,} steps",
+        verdict({m: free_steps[m] is not None and free_steps[m] <= TARGET_STEPS for m in others}),
     )
-    lines.append(
-        f"| wall-clock to that evaluation, median | "
-        f"{_fmt(median_of(free, 'ddpg', 'wall_s'), 0, ' s')} | "
-        f"{_fmt(wall_fd, 0, ' s')} | <= {TARGET_WALL_S} s | {'yes' if free_ok else 'no'} |"
+    row(
+        "learner wall-clock to that evaluation, median",
+        [_fmt(free_wall[m], 0, " s") for m in methods],
+        f"<= {TARGET_WALL_S} s",
+        verdict(
+            {
+                m: free_steps[m] is not None
+                and free_steps[m] <= TARGET_STEPS
+                and free_wall[m] <= TARGET_WALL_S
+                for m in others
+            }
+        ),
     )
     arrived = summary.all_arrived
-    lines.append(
-        f"| first evaluation where all {missions} missions arrived, median step | "
-        f"{_fmt(median_of(arrived, 'ddpg', 'step'))} | "
-        f"{_fmt(median_of(arrived, 'ddpgfd', 'step'))} | | |"
+    row(
+        f"first evaluation where all {missions} missions arrived, median step",
+        [_fmt(median_of(arrived, m, "step")) for m in methods],
     )
     for key, label in (
         ("smoothness", "smoothness at the last evaluation, mean abs dw (rad/s per step)"),
         ("arrivals", "arrivals at the last evaluation, mean over seeds"),
+        ("collisions", "collisions at the last evaluation, mean over seeds"),
     ):
         vals = {
             m: [e[key] for e in summary.final_eval[m] if e is not None and e.get(key) is not None]
-            for m in METHODS
+            for m in methods
         }
-        cells = [_fmt(statistics.mean(v), 3) if v else "n/a" for v in vals.values()]
-        lines.append(f"| {label} | {cells[0]} | {cells[1]} | | |")
+        row(label, [_fmt(statistics.mean(v), 3) if v else "n/a" for v in vals.values()])
     lines += [
         "",
         "## Per seed",
         "",
-        "| method | seed | run | first collision-free step | wall-clock | "
+        "| method | seed | run | first collision-free step | learner wall-clock | "
         "last eval: arrivals / collisions / timeouts |",
         "|---|---|---|---|---|---|",
     ]
-    for m in METHODS:
+    for m in methods:
         for run, first, last in zip(
-            sorted((r for r in runs if r.preset == m), key=lambda r: r.seed),
+            sorted((r for r in runs if r.method == m), key=lambda r: r.seed),
             free[m],
             summary.final_eval[m],
             strict=True,

@@ -29,6 +29,41 @@ DEMO_SOURCE = "scripted"
 
 
 @dataclass(frozen=True)
+class Method:
+    """What one set of runs trains: a preset of the paper, or an ablation variant of one (the
+    preset plus ``--set`` overrides), trained on the same seeds, budget and demonstrations."""
+
+    name: str
+    preset: str
+    overrides: tuple[str, ...] = ()
+
+    def describe(self) -> str:
+        changes = ", ".join(f"`{o}`" for o in self.overrides) or "nothing else"
+        return f"preset `{self.preset}` with {changes}"
+
+
+PAPER_METHODS = tuple(Method(name, name) for name in METHODS)
+
+
+def parse_variant(text: str) -> Method:
+    """``NAME=PRESET[,KEY=VALUE...]`` from the command line, checked against the config."""
+    from app.learner.config import PRESETS, parse_override
+
+    name, sep, rest = text.partition("=")
+    preset, *overrides = rest.split(",") if rest else [""]
+    name = name.strip()
+    if not sep or not name.replace("-", "").replace("_", "").isalnum():
+        raise ValueError(f"--variant expects NAME=PRESET[,KEY=VALUE...], got {text!r}")
+    if name in METHODS:
+        raise ValueError(f"--variant name {name!r} is taken by one of the paper's methods")
+    if preset not in PRESETS:
+        raise ValueError(f"--variant {name}: preset must be one of {sorted(PRESETS)}")
+    for override in overrides:
+        parse_override(override)  # raises with the field's name
+    return Method(name, preset, tuple(overrides))
+
+
+@dataclass(frozen=True)
 class ExperimentConfig:
     world: str
     seeds: int
@@ -43,8 +78,14 @@ class ExperimentConfig:
     jobs: int = max(1, os.cpu_count() or 1)
     """Learner processes at once (each uses one torch thread)."""
     learner_overrides: tuple[str, ...] = ()
-    """Extra ``--set KEY=VALUE`` for every run (ablations)."""
+    """Extra ``--set KEY=VALUE`` for every run (changes the tag: a different experiment)."""
+    variants: tuple[Method, ...] = ()
+    """Ablations trained beside the paper's two methods (the tag stays: runs are shared)."""
     status_every_s: float = 15.0
+
+    @property
+    def methods(self) -> tuple[Method, ...]:
+        return PAPER_METHODS + self.variants
 
     @property
     def tag(self) -> str:
@@ -154,41 +195,64 @@ async def _play_until(config: ExperimentConfig, pool: Pool, url: str) -> None:
 
 @dataclass
 class Job:
-    preset: str
+    method: Method
     seed: int
     run_id: int
     proc: subprocess.Popen | None = None
 
+    @property
+    def name(self) -> str:
+        return f"{self.method.name} seed {self.seed} (run {self.run_id})"
+
 
 def find_or_create_runs(config: ExperimentConfig, pool: Pool) -> list[Job]:
-    """One run per (method, seed); runs of an earlier start of the same experiment are reused."""
+    """One run per (method, seed); runs of an earlier start of the same experiment are reused
+    (a variant added later trains beside the finished runs of the paper's methods)."""
     from app.learner.learn_cmd import run_config
 
     existing = {
-        (r["preset"], r["config"].get("seed")): r
+        (r["config"].get("method", r["preset"]), r["config"].get("seed")): r
         for r in pool.list_runs()
         if r["world"] == config.world and r["config"].get("experiment") == config.tag
     }
     jobs = []
     for seed in range(config.seeds):
-        for preset in METHODS:
-            found = existing.get((preset, seed))
+        for method in config.methods:
+            found = existing.get((method.name, seed))
             if found is None:
-                full = run_config(preset, list(_overrides(config)), config.steps, seed)
+                full = run_config(method.preset, _overrides(config, method), config.steps, seed)
                 full["experiment"] = config.tag
-                run_id = pool.create_run(config.world, preset, full)
+                full["method"] = method.name
+                run_id = pool.create_run(config.world, method.preset, full)
             else:
+                _check_same_variant(found, method)
                 run_id = found["id"]
-            jobs.append(Job(preset, seed, run_id))
+            jobs.append(Job(method, seed, run_id))
     return jobs
 
 
-def _overrides(config: ExperimentConfig) -> Iterator[str]:
-    yield f"eval_every={config.eval_every}"
-    yield f"checkpoint_every={config.eval_every}"
-    yield f"eval_missions={config.eval_missions}"
-    yield "torch_threads=1"
-    yield from config.learner_overrides
+def _check_same_variant(run: dict, method: Method) -> None:
+    """A variant name reused with other settings would mix two ablations in one curve."""
+    from app.learner.config import parse_override
+
+    stored = run["config"]["learner"]
+    for key, value in map(parse_override, method.overrides):
+        if stored.get(key) != value:
+            raise ValueError(
+                f"run {run['id']} of {method.name!r} has {key}={stored.get(key)!r}, not "
+                f"{value!r}; give this variant another name"
+            )
+
+
+def _overrides(config: ExperimentConfig, method: Method) -> list[str]:
+    return [
+        f"eval_every={config.eval_every}",
+        f"checkpoint_every={config.eval_every}",
+        f"eval_missions={config.eval_missions}",
+        "torch_threads=1",
+        *config.learner_overrides,
+        *method.overrides,
+    ]
 
 
 def train_all(config: ExperimentConfig, pool: Pool, jobs: list[Job]) -> None:
@@ -204,16 +268,16 @@ def train_all(config: ExperimentConfig, pool: Pool, jobs: list[Job]) -> None:
                 job = todo.pop(0)
                 job.proc = _start_learner(config, job)
                 running.append(job)
-                _log(f"started {job.preset} seed {job.seed} (run {job.run_id})")
+                _log(f"started {job.name}")
             for job in list(running):
                 code = job.proc.poll()
                 if code is None:
                     continue
                 running.remove(job)
                 status = pool.get_run(job.run_id)["status"]
-                _log(f"{job.preset} seed {job.seed} (run {job.run_id}) ended: {status}")
+                _log(f"{job.name} ended: {status}")
                 if code != 0 or status != "finished":
-                    failed.append(f"run {job.run_id} ({job.preset} seed {job.seed}): {status}")
+                    failed.append(f"{job.name}: {status}")
             if time.monotonic() - last_status > config.status_every_s:
                 last_status = time.monotonic()
                 _log(" | ".join(_status(pool, j) for j in jobs))
@@ -232,12 +296,12 @@ def train_all(config: ExperimentConfig, pool: Pool, jobs: list[Job]) -> None:
 def _start_learner(config: ExperimentConfig, job: Job) -> subprocess.Popen:
     argv = [
         sys.executable, "-m", "app.cli", "learn", "--quiet",
-        "--world", config.world, "--preset", job.preset,
+        "--world", config.world, "--preset", job.method.preset,
         "--steps", str(config.steps), "--seed", str(job.seed),
         "--run-id", str(job.run_id), "--database-url", config.database_url,
         "--demo-sources", DEMO_SOURCE,
     ]  # fmt: skip
-    for override in _overrides(config):
+    for override in _overrides(config, job.method):
         argv += ["--set", override]
     log = open(config.data_dir / f"learn-run-{job.run_id}.log", "ab")  # noqa: SIM115
     env = _child_env(config)
@@ -247,7 +311,7 @@ def _start_learner(config: ExperimentConfig, job: Job) -> subprocess.Popen:
 
 def _status(pool: Pool, job: Job) -> str:
     run = pool.get_run(job.run_id)
-    return f"{job.preset}/s{job.seed} {run['step']} {run['status']}"
+    return f"{job.method.name}/s{job.seed} {run['step']} {run['status']}"
 
 
 def collect(pool: Pool, jobs: list[Job]) -> list[RunRecord]:
@@ -262,11 +326,12 @@ def collect(pool: Pool, jobs: list[Job]) -> list[RunRecord]:
             res = ck["eval_results"]
             if not res:
                 continue
-            wall = (dt.datetime.fromisoformat(ck["created_at"]) - started).total_seconds()
-            evals.append({**res, "step": ck["step"], "wall_s": wall})
+            # runs from before learners recorded their own seconds: time since creation
+            since_created = (dt.datetime.fromisoformat(ck["created_at"]) - started).total_seconds()
+            evals.append({**res, "step": ck["step"], "wall_s": res.get("trained_s", since_created)})
         records.append(
             RunRecord(
-                preset=job.preset,
+                method=job.method.name,
                 seed=job.seed,
                 run_id=job.run_id,
                 reward=series.get("reward_mean", []),

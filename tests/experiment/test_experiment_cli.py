@@ -39,15 +39,35 @@ def test_tiny_experiment_writes_results_and_resumes(tmp_path):
     finally:
         pool.close()
 
-    again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    # started again with a variant: the finished runs are reused, only the variant trains
+    variant = ["--variant", "fd-pre=ddpgfd,demo_pretrain_updates=5"]
+    again = subprocess.run(argv + variant, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "not recording" in again.stderr
+    assert "started fd-pre seed 0" in again.stderr and "started ddpg " not in again.stderr
     pool = Pool.from_url(f"sqlite:///{data / 'navcoach.db'}")
     try:
-        assert len(pool.list_runs()) == 2
-        assert pool.counts_by_source("cluttered")["agent"] == agent
+        runs = pool.list_runs()
+        assert len(runs) == 3
+        assert pool.counts_by_source("cluttered")["agent"] == agent + 400
+        (pre,) = [r for r in runs if r["config"].get("method") == "fd-pre"]
+        assert pre["preset"] == "ddpgfd" and pre["config"]["learner"]["demo_pretrain_updates"] == 5
     finally:
         pool.close()
+    assert (
+        "| figure | ddpg | ddpgfd | fd-pre | target | met |" in (out / "cluttered.md").read_text()
+    )
+
+    # rewriting the page from the pool shows the command that made the figures
+    (out / "cluttered.md").unlink()
+    report = subprocess.run(
+        argv + variant + ["--report-only"], capture_output=True, text=True, timeout=120
+    )
+    assert report.returncode == 0, report.stderr[-3000:]
+    text = (out / "cluttered.md").read_text()
+    assert "| figure | ddpg | ddpgfd | fd-pre | target | met |" in text
+    assert "--variant fd-pre=ddpgfd,demo_pretrain_updates=5`" in text
+    assert "--report-only" not in text
 
 
 def test_unknown_world_is_refused(tmp_path):

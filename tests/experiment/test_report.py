@@ -59,7 +59,9 @@ def test_plateau_reach_and_ratio():
     assert s.threshold == pytest.approx(4.5)
     assert 13_500 <= s.steps_to_reach["ddpg"] <= 15_000
     assert s.steps_to_reach["ddpgfd"] <= 3_000
-    assert s.ratio == pytest.approx(s.steps_to_reach["ddpgfd"] / s.steps_to_reach["ddpg"])
+    assert s.ratios["ddpgfd"] == pytest.approx(
+        s.steps_to_reach["ddpgfd"] / s.steps_to_reach["ddpg"]
+    )
 
 
 def test_collision_free_is_the_first_clean_evaluation():
@@ -73,7 +75,7 @@ def test_never_reaching_gives_none():
         RunRecord("ddpgfd", 0, 2, ramp(10_000, 1.0), [], []),
     ]
     s = summarize(data)
-    assert s.steps_to_reach["ddpgfd"] is None and s.ratio is None
+    assert s.steps_to_reach["ddpgfd"] is None and s.ratios["ddpgfd"] is None
 
 
 def test_results_page_and_figures(tmp_path):
@@ -88,7 +90,7 @@ def test_results_page_and_figures(tmp_path):
         machine="test", measured="now", demos=1000, summary=s, runs=data, figures=figures,
         report=ReportConfig(),
     )  # fmt: skip
-    assert "| steps to reach ddpg's plateau" in text and "| yes |" in text
+    assert "| steps to reach ddpg's plateau" in text and "| ddpgfd: yes |" in text
     assert "cluttered_reward.png" in text
 
 
@@ -119,7 +121,7 @@ def test_plateau_is_ddpgs_peak_even_when_it_collapses_later():
     s = summarize(data)
     assert s.plateau == pytest.approx(8.0)
     assert s.steps_to_reach["ddpg"] < 10_500
-    assert s.ratio < 0.25
+    assert s.ratios["ddpgfd"] < 0.25
 
 
 def test_results_page_names_unfinished_runs(tmp_path):
@@ -132,3 +134,50 @@ def test_results_page_names_unfinished_runs(tmp_path):
         summary=summarize(data), runs=data, figures=[], report=ReportConfig(),
     )  # fmt: skip
     assert "**Not every run finished**: ddpgfd seed 2 (run 12, stopped at step 20,000)" in text
+
+
+def test_a_variant_gets_its_own_column_ratio_and_curve(tmp_path):
+    from app.experiment.report import ReportConfig
+
+    data = runs() + [
+        RunRecord("fd-pretrain", seed, 20 + seed, ramp(1_500, 7.0), ramp(1_500, 30.0), evals(2_500))
+        for seed in range(3)
+    ]
+    s = summarize(data)
+    assert s.methods == ["ddpg", "ddpgfd", "fd-pretrain"]
+    assert s.ratios["fd-pretrain"] < s.ratios["ddpgfd"] < 0.2
+    figures = write_figures("cluttered", s, data, tmp_path)
+    text = render(
+        world="cluttered", mode="quick", command="c", machine="m", measured="now", demos=1,
+        summary=s, runs=data, figures=figures, report=ReportConfig(),
+        variants={"fd-pretrain": "preset `ddpgfd` with `demo_pretrain_updates=2000`"},
+    )  # fmt: skip
+    assert "| figure | ddpg | ddpgfd | fd-pretrain | target | met |" in text
+    assert "ddpgfd: yes, fd-pretrain: yes" in text
+    assert "- `fd-pretrain`: preset `ddpgfd` with `demo_pretrain_updates=2000`" in text
+    assert "| fd-pretrain | 2 | 22 | 2,500 |" in text
+
+
+@pytest.mark.parametrize(
+    ("text", "error"),
+    [
+        ("fd", "NAME=PRESET"),
+        ("ddpgfd=ddpg", "taken"),
+        ("x=sac", "preset must be one of"),
+        ("x=ddpgfd,nosuchfield=1", "nosuchfield"),
+        ("x=ddpgfd,demo_pretrain_updates=lots", "not a valid int"),
+    ],
+)
+def test_bad_variants_are_refused_with_a_reason(text, error):
+    from app.experiment.runner import parse_variant
+
+    with pytest.raises(ValueError, match=error):
+        parse_variant(text)
+
+
+def test_variant_parsing():
+    from app.experiment.runner import Method, parse_variant
+
+    assert parse_variant("fd-pre=ddpgfd,demo_pretrain_updates=10,per_alpha=0.5") == Method(
+        "fd-pre", "ddpgfd", ("demo_pretrain_updates=10", "per_alpha=0.5")
+    )
