@@ -61,6 +61,14 @@ class LearnerConfig:
     """Added to the priority of demonstration transitions only (released code: 0.4)."""
     use_demos: bool = True
     """Load human and scripted transitions from the pool as permanent demonstrations."""
+    bc_weight: float = 0.0
+    """Weight of a behaviour-cloning term ``|pi(s) - a|^2`` on demonstration rows in the
+    actor's loss, in units of the batch's mean |Q(s, a)| so that it does not depend on the
+    reward scale (TD3+BC's normalisation, where 0.4 corresponds to its alpha of 2.5). 0 is the
+    paper's method, which has none."""
+    bc_q_filter: bool = True
+    """Clone a demonstration only where the critic rates its action above the actor's own
+    (the Q-filter of Nair et al. 2018), so a bad demonstration is not imitated."""
     demo_pretrain_updates: int = 0
     """Gradient steps on the demonstrations alone before the first self-play step (DQfD's
     pre-training phase). 0 is the paper's method, which has none; they cost no environment
@@ -135,6 +143,7 @@ class LearnerConfig:
             "per_alpha",
             "per_lambda",
             "per_eps_demo",
+            "bc_weight",
             "demo_pretrain_updates",
             "noise_sigma",
             "noise_sigma_final",

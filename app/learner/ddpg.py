@@ -17,6 +17,11 @@ Where the time goes and what is saved (see ``navcoach bench learner``):
   two large matrix products, is computed once for the stored and the actor's actions. The
   reported actor loss is -mean Q(s, pi(s)) from that same pass.
 - Fused Adam, gradients set to None, and one ``_foreach_lerp_`` per network for the soft update.
+
+Optional behaviour cloning (``bc_weight`` > 0, not in the paper): the actor's loss gains
+``bc_weight * mean|Q(s, a)| * mean over kept demonstration rows of |pi(s) - a|^2``; a row is
+kept when it is a demonstration and, with ``bc_q_filter``, when ``Q(s, a) > Q(s, pi(s))``. Both
+Q values are already computed above, so the term costs no matrix product.
 """
 
 from __future__ import annotations
@@ -69,6 +74,18 @@ def priorities(
         + config.per_eps_demo * is_demo.to(td_error.dtype)
     )
     return p.detach().double().numpy()
+
+
+def bc_gradient(
+    pi: torch.Tensor, batch: Batch, q: torch.Tensor, q_pi: torch.Tensor, config: LearnerConfig
+) -> torch.Tensor:
+    """d/dpi of the behaviour-cloning term (see the module docstring); zero rows elsewhere."""
+    keep = batch.is_demo & (q > q_pi) if config.bc_q_filter else batch.is_demo
+    kept = int(keep.sum())
+    if kept == 0:
+        return torch.zeros_like(pi)
+    scale = config.bc_weight * q.abs().mean() * (2.0 / kept)
+    return (pi - batch.actions) * (keep.unsqueeze(-1) * scale)
 
 
 def _adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
@@ -126,8 +143,11 @@ class DDPGAgent:
         pi = self.actor(batch.obs)
         q_pi, dq_da = self.critic.action_gradient(trunk.detach(), pi.detach())
         self.critic_opt.step()
+        grad_pi = dq_da * (-1.0 / n)
+        if cfg.bc_weight > 0:
+            grad_pi += bc_gradient(pi.detach(), batch, q.detach(), q_pi, cfg)
         self.actor_opt.zero_grad(set_to_none=True)
-        pi.backward(dq_da * (-1.0 / n))
+        pi.backward(grad_pi)
         self.actor_opt.step()
 
         for target_params, params in self._pairs:

@@ -195,3 +195,38 @@ def test_actor_step_equals_the_autograd_actor_loss_step():
     opt.step()
     for p, r in zip(agent.actor.parameters(), actor.parameters(), strict=True):
         np.testing.assert_allclose(p.detach().numpy(), r.detach().numpy(), rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("q_filter", [True, False])
+def test_behaviour_cloning_step_equals_the_autograd_loss_step(q_filter):
+    cfg = TINY.replace(actor_lr=1e-2, bc_weight=0.4, bc_q_filter=q_filter)
+    agent = DDPGAgent(cfg, seed=0)
+    batch = random_batch()
+    reference = DDPGAgent(cfg, seed=0)
+    reference.load_state_dict(agent.state_dict())
+    critic, actor = reference.critic, reference.actor
+    with torch.no_grad():
+        q = critic(batch.obs, batch.actions)
+        q_pi = critic(batch.obs, actor(batch.obs))
+    keep = batch.is_demo & (q > q_pi) if q_filter else batch.is_demo
+    assert 0 < int(keep.sum()) < int(batch.is_demo.sum()) or not q_filter  # the filter bites
+    agent.update(batch)
+    opt = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
+    opt.load_state_dict(reference.actor_opt.state_dict())
+    pi = actor(batch.obs)
+    bc = ((pi - batch.actions).square().sum(-1) * keep).sum() / keep.sum()
+    loss = -critic(batch.obs, pi).mean() + cfg.bc_weight * q.abs().mean() * bc
+    opt.zero_grad()
+    loss.backward()
+    opt.step()
+    for p, r in zip(agent.actor.parameters(), actor.parameters(), strict=True):
+        np.testing.assert_allclose(p.detach().numpy(), r.detach().numpy(), rtol=1e-4, atol=1e-6)
+
+
+def test_behaviour_cloning_without_kept_rows_adds_nothing():
+    from app.learner.ddpg import bc_gradient
+
+    batch = random_batch()._replace(is_demo=torch.zeros(16, dtype=torch.bool))
+    pi = torch.rand(16, 2)
+    grad = bc_gradient(pi, batch, torch.ones(16), torch.zeros(16), TINY.replace(bc_weight=1.0))
+    assert torch.equal(grad, torch.zeros_like(pi))
