@@ -49,9 +49,12 @@ def machine_summary() -> str:
                 break
     except OSError:
         pass
-    try:
+    try:  # "-dirty": measured on uncommitted changes to tracked files, not on the commit alone
         commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
+            ["git", "describe", "--always", "--dirty", "--abbrev=7"],
+            capture_output=True,
+            text=True,
+            check=False,
         ).stdout.strip()
     except OSError:
         commit = ""
