@@ -165,11 +165,13 @@ def render(
             summary.final_eval[m],
             strict=True,
         ):
-            tail = (
-                "n/a"
-                if last is None
-                else f"{last['arrivals']} / {last['collisions']} / {last['timeouts']}"
-            )
+            tail = "n/a"
+            if last is not None:
+                tail = f"{last['arrivals']} / {last['collisions']} / {last['timeouts']}"
+                if last.get("collided_missions"):  # recorded by learners since 2026-12-13
+                    tail += (
+                        f" (collided: missions {', '.join(map(str, last['collided_missions']))})"
+                    )
             lines.append(
                 f"| {m} | {run.seed} | {run.run_id} | {_fmt(first and first['step'])} | "
                 f"{_fmt(first and first['wall_s'], 0, ' s')} | {tail} |"

@@ -11,7 +11,7 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -35,6 +35,9 @@ class EvalResult:
     smoothness: float
     """Mean |w_t - w_(t-1)| of the executed angular velocity, rad/s per step."""
     mean_return: float
+    collided_missions: list[int] = field(default_factory=list)
+    """Indices of the missions that ended in a collision (mission i has seed first seed + i),
+    to tell one hard mission from a general failure."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -63,7 +66,7 @@ def evaluate(
     config = (env_config or EnvConfig()).with_noise(False)
     env = NavEnv(world, config)
     outcomes = {"arrived": 0, "collided": 0, "timeout": 0}
-    times, jerks, returns = [], [], []
+    times, jerks, returns, collided = [], [], [], []
     try:
         for i in range(missions):
             obs, _ = env.reset(seed=seed + i)
@@ -81,6 +84,8 @@ def evaluate(
                     outcome = info["outcome"]
             outcomes[outcome] += 1
             returns.append(total)
+            if outcome == "collided":
+                collided.append(i)
             if outcome == "arrived":
                 times.append(len(steps) * config.control_dt)
             if record is not None:
@@ -100,6 +105,7 @@ def evaluate(
         mean_time_to_goal_s=float(np.mean(times)) if times else None,
         smoothness=float(np.mean(jerks)) if jerks else 0.0,
         mean_return=float(np.mean(returns)),
+        collided_missions=collided,
     )
 
 

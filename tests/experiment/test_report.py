@@ -158,6 +158,18 @@ def test_a_variant_gets_its_own_column_ratio_and_curve(tmp_path):
     assert "| fd-pretrain | 2 | 22 | 2,500 |" in text
 
 
+def test_per_seed_table_names_the_missions_that_collided():
+    from app.experiment.report import ReportConfig
+
+    data = runs()
+    data[0].evals[-1].update(collisions=2, collided_missions=[3, 17])
+    text = render(
+        world="cluttered", mode="quick", command="c", machine="m", measured="now", demos=1,
+        summary=summarize(data), runs=data, figures=[], report=ReportConfig(),
+    )  # fmt: skip
+    assert "20 / 2 / 0 (collided: missions 3, 17) |" in text
+
+
 @pytest.mark.parametrize(
     ("text", "error"),
     [

@@ -97,3 +97,16 @@ def test_eval_command_refuses_bad_counts(tmp_path, capsys, argv):
     )
     assert main(["eval", "--checkpoint", str(path), *argv]) == 2
     assert "must be at least 1" in capsys.readouterr().err
+
+
+def test_collided_missions_are_named():
+    def straight(obs):
+        return np.array([1.0, 0.0], np.float32)
+
+    result = evaluate(straight, "cluttered", 8, seed=5, env_config=replace(SHORT, max_steps=300))
+    assert result.collisions > 0  # full speed ahead hits something on some of these missions
+    assert len(result.collided_missions) == result.collisions
+    again = [evaluate(straight, "cluttered", 1, seed=5 + i, env_config=replace(SHORT, max_steps=300))
+             for i in result.collided_missions[:2]]  # fmt: skip
+    assert all(r.collisions == 1 for r in again)
+    assert result.to_dict()["collided_missions"] == result.collided_missions
