@@ -96,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
     text = render(
         world=config.world,
         mode=args.mode
-        if not (args.seeds or args.steps or args.overrides)
+        if (config.seeds, config.steps, config.eval_every) == MODES[args.mode]
+        and not args.overrides
         else f"{args.mode} (custom)",
         # the command that produces these figures (a --report-only rewrite shows the same)
         command="navcoach " + shlex.join(a for a in sys.argv[1:] if a != "--report-only"),
