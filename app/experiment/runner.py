@@ -262,6 +262,7 @@ def train_all(config: ExperimentConfig, pool: Pool, jobs: list[Job]) -> None:
     running: list[Job] = []
     failed: list[str] = []
     last_status = 0.0
+    signal.signal(signal.SIGTERM, _interrupt)  # kill / systemd / docker stop: as Ctrl-C
     try:
         while todo or running:
             while todo and len(running) < config.jobs:
@@ -291,6 +292,10 @@ def train_all(config: ExperimentConfig, pool: Pool, jobs: list[Job]) -> None:
         raise
     if failed:
         raise RuntimeError("some runs did not finish: " + "; ".join(failed))
+
+
+def _interrupt(signum, _frame) -> None:
+    raise KeyboardInterrupt
 
 
 def _start_learner(config: ExperimentConfig, job: Job) -> subprocess.Popen:

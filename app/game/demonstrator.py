@@ -30,8 +30,11 @@ class DemonstratorConfig:
     fov_deg: tuple[float, float] = (LaserConfig().fov_min_deg, LaserConfig().fov_max_deg)
     w_max: float = RobotConfig().w_max
     control_dt: float = 0.1
-    lane_half_width: float = 0.42
-    """Half width (m) of the lane that must be free: robot half width 0.153 plus margin."""
+    lane_half_width: float = 0.55
+    """Half width (m) of the lane that must be free. Above the reward's 0.5 m near-obstacle
+    zone (-80 a step), as a player who knows the score keeps: at 0.42 m (robot half width
+    plus a margin) it spent 9% of its corridor steps in that zone and scored -0.2 a step; at
+    0.55 m none, +8.7 a step, with the same 19 of 20 arrivals (seeds 1000-1019)."""
     lookahead: float = 1.6
     """A heading counts as open when its lane is free this far (or up to the goal)."""
     min_open: float = 0.55

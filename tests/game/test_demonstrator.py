@@ -33,14 +33,17 @@ def test_turns_toward_a_goal_behind_it():
 def test_success_rate_on_fixed_seeds(make_env, world):
     env = make_env(world, quiet_config())
     demo = ScriptedDemonstrator()
-    outcomes = []
+    outcomes, near = [], []
     for seed in SEEDS:
         obs, _ = env.reset(seed=seed)
         demo.reset()
         while True:
             obs, _, terminated, truncated, info = env.step(demo.act(obs))
+            near.append(info["reward_components"]["proximity"] < 0)
             if terminated or truncated:
                 break
         outcomes.append(info["outcome"])
     rate = outcomes.count("arrived") / len(outcomes)
     assert rate >= REQUIRED_SUCCESS, f"{world}: {outcomes}"
+    # demonstrations are worth learning from only if they keep out of the penalised zone
+    assert np.mean(near) < 0.01, f"{world}: {np.mean(near):.1%} of steps near an obstacle"
