@@ -78,3 +78,48 @@ def test_unknown_world_is_refused(tmp_path):
     )  # fmt: skip
     assert result.returncode == 2
     assert "--world must be one of" in result.stderr
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_learners_with_a_checkpoint(tmp_path):
+    import signal
+    import time
+
+    data = tmp_path / "exp"
+    argv = [
+        sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered",
+        "--seeds", "1", "--steps", "100000", "--eval-every", "100000", "--demos", "100",
+        "--jobs", "2", "--data-dir", str(data), "--out", str(tmp_path / "results"),
+        "--set", "hidden=16", "--set", "batch_size=16", "--set", "learning_starts=50",
+        "--set", "heartbeat_s=0.5",
+    ]  # fmt: skip
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(1)
+            db = data / "navcoach.db"
+            if not db.exists():
+                continue
+            pool = Pool.from_url(f"sqlite:///{db}")
+            try:
+                steps = [r["step"] for r in pool.list_runs() if r["status"] == "running"]
+            finally:
+                pool.close()
+            if len(steps) == 2 and min(steps) > 200:
+                break
+        assert proc.poll() is None, proc.stderr.read()[-3000:]
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-3000:]
+    assert "stopping learners" in err
+    pool = Pool.from_url(f"sqlite:///{data / 'navcoach.db'}")
+    try:
+        runs = pool.list_runs()
+        assert {r["status"] for r in runs} == {"stopped"}
+        assert all(pool.checkpoints(r["id"]) for r in runs)  # each saved where it stopped
+    finally:
+        pool.close()
