@@ -117,9 +117,11 @@ def test_browser_drives_with_the_keyboard_and_stops_on_release(live, browser_pag
     released_at = _steps(page)
     page.keyboard.up("KeyW")
     stopped_at = _settled(page)
-    # Steps already in flight when the key came up may still land (this machine is busy
-    # rendering WebGL in software), but no more than the 300 ms input timeout allows.
-    assert stopped_at[0] - released_at <= 4
+    # It stops and stays stopped. How many steps land after the key-up depends on how busy the
+    # machine is (Chromium renders WebGL in software here; CI once counted 8 while learners
+    # ran): the server's 300 ms rule itself is test_game_protocol's
+    # test_robot_stops_without_fresh_input, so this bound only catches a robot that keeps going.
+    assert stopped_at[0] - released_at <= 20
     time.sleep(1.0)
     assert (_steps(page), _pose(page)) == stopped_at
 
