@@ -40,6 +40,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
         importlib.import_module(module).configure(parser)
 
 
+def source_commit() -> str:
+    """The checked-out commit, with ``-dirty`` when tracked files have uncommitted changes."""
+    try:
+        return subprocess.run(
+            ["git", "describe", "--always", "--dirty", "--abbrev=7"],
+            capture_output=True,
+            text=True,
+            check=False,
+        ).stdout.strip()
+    except OSError:
+        return ""
+
+
 def machine_summary() -> str:
     cpu = platform.processor() or platform.machine()
     try:
@@ -49,15 +62,7 @@ def machine_summary() -> str:
                 break
     except OSError:
         pass
-    try:  # "-dirty": measured on uncommitted changes to tracked files, not on the commit alone
-        commit = subprocess.run(
-            ["git", "describe", "--always", "--dirty", "--abbrev=7"],
-            capture_output=True,
-            text=True,
-            check=False,
-        ).stdout.strip()
-    except OSError:
-        commit = ""
+    commit = source_commit()
     return (
         f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
         f"{platform.system()} {platform.release()}, commit {commit or 'unknown'}"

@@ -52,6 +52,8 @@ class RunRecord:
     timeouts, mean_time_to_goal_s, smoothness."""
     status: str = "finished"
     """The run's status in the pool; the results page names runs that did not finish."""
+    commit: str | None = None
+    """The code the run was created with (not recorded by runs made before 2026-12-13 13:10)."""
 
 
 @dataclass(frozen=True)

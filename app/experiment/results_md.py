@@ -32,6 +32,15 @@ def _unfinished(runs: list[RunRecord]) -> list[str]:
     return [f"**Not every run finished**: {names}. Their curves end where they stopped.", ""]
 
 
+def _commits(runs: list[RunRecord]) -> str:
+    found = sorted({r.commit for r in runs if r.commit})
+    missing = sum(1 for r in runs if not r.commit)
+    text = ", ".join(f"commit {c}" for c in found)
+    if missing:
+        text += ("; " if text else "") + f"{missing} run(s) did not record their commit"
+    return text or "no runs"
+
+
 def _variants(variants: dict[str, str] | None) -> list[str]:
     if not variants:
         return []
@@ -63,6 +72,7 @@ def render(
         "",
         f"Mode: **{mode}**. Command: `{command}`  ",
         f"Machine: {machine}  ",
+        f"Runs trained at: {_commits(runs)}  ",
         f"Measured: {measured}. Seeds: {len(seeds)} ({', '.join(map(str, seeds))}). "
         f"Demonstrations: {demos} scripted steps recorded through the game websocket "
         "(the stand-in for the paper's human players; labelled `scripted`).",

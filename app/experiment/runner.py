@@ -208,6 +208,7 @@ class Job:
 def find_or_create_runs(config: ExperimentConfig, pool: Pool) -> list[Job]:
     """One run per (method, seed); runs of an earlier start of the same experiment are reused
     (a variant added later trains beside the finished runs of the paper's methods)."""
+    from app.bench import source_commit
     from app.learner.learn_cmd import run_config
 
     existing = {
@@ -223,6 +224,7 @@ def find_or_create_runs(config: ExperimentConfig, pool: Pool) -> list[Job]:
                 full = run_config(method.preset, _overrides(config, method), config.steps, seed)
                 full["experiment"] = config.tag
                 full["method"] = method.name
+                full["commit"] = source_commit()  # the code this run trains with
                 run_id = pool.create_run(config.world, method.preset, full)
             else:
                 _check_same_variant(found, method)
@@ -343,6 +345,7 @@ def collect(pool: Pool, jobs: list[Job]) -> list[RunRecord]:
                 q=series.get("q_mean", []),
                 evals=evals,
                 status=run["status"],
+                commit=run["config"].get("commit"),
             )
         )
     return records

@@ -26,6 +26,7 @@ def test_tiny_experiment_writes_results_and_resumes(tmp_path):
     assert first.returncode == 0, first.stderr[-3000:]
     text = (out / "cluttered.md").read_text()
     assert "| steps to reach ddpg's plateau" in text
+    assert "Runs trained at: commit " in text and "did not record" not in text
     assert all((out / f"cluttered_{k}.png").stat().st_size > 5_000 for k in ("reward", "q"))
 
     pool = Pool.from_url(f"sqlite:///{data / 'navcoach.db'}")

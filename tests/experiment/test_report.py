@@ -134,6 +134,14 @@ def test_results_page_names_unfinished_runs(tmp_path):
         summary=summarize(data), runs=data, figures=[], report=ReportConfig(),
     )  # fmt: skip
     assert "**Not every run finished**: ddpgfd seed 2 (run 12, stopped at step 20,000)" in text
+    assert "Runs trained at: 6 run(s) did not record their commit" in text
+    for run in data[:5]:
+        run.commit = "abc1234"
+    text = render(
+        world="cluttered", mode="quick", command="c", machine="m", measured="now", demos=1,
+        summary=summarize(data), runs=data, figures=[], report=ReportConfig(),
+    )  # fmt: skip
+    assert "Runs trained at: commit abc1234; 1 run(s) did not record their commit" in text
 
 
 def test_a_variant_gets_its_own_column_ratio_and_curve(tmp_path):
