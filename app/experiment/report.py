@@ -12,6 +12,9 @@ repeated in every results file:
   ``reach_tolerance`` of that plateau, the tolerance being a share of the span of ddpg's curve
   (min to max) so the rule works for negative rewards too. Points before ``reach_min_step``
   do not count: there the window holds a few hundred steps of exploration luck.
+- *holds*: the first step after which a method's curve never again falls below that level
+  (to the end of training). Stricter than *reach*: a curve that touches the level early and
+  sinks below it again (the corridor's ddpgfd did) reaches it early but holds it only later.
 - *collision-free*: the first evaluation in which no mission of the set collided.
 """
 
@@ -93,6 +96,16 @@ def first_step_reaching(curve: Band, threshold: float, min_step: int = 0) -> int
     return int(curve.steps[hit[0]]) if hit.size else None
 
 
+def first_step_holding(curve: Band, threshold: float, min_step: int = 0) -> int | None:
+    """The first grid step from which the seed-mean curve stays >= ``threshold`` to its end."""
+    covered = (curve.steps >= min_step) & np.isfinite(curve.mean)
+    steps, values = curve.steps[covered], curve.mean[covered]
+    below = np.flatnonzero(values < threshold)
+    if not steps.size or (below.size and below[-1] == steps.size - 1):
+        return None
+    return int(steps[below[-1] + 1]) if below.size else int(steps[0])
+
+
 def first_collision_free(evals: list[dict]) -> dict | None:
     """The first evaluation without a collision (a robot that never moves passes this too,
     which is why the report puts the arrivals beside it)."""
@@ -119,6 +132,9 @@ class Summary:
     steps_to_reach: dict[str, int | None]
     ratios: dict[str, float | None]
     """Per method other than ddpg: its steps to reach divided by ddpg's."""
+    steps_to_hold: dict[str, int | None]
+    hold_ratios: dict[str, float | None]
+    """Per method other than ddpg: its steps to hold the level divided by ddpg's to reach it."""
     collision_free: dict[str, list[dict | None]]
     """Per method, per seed: the first collision-free evaluation (or None)."""
     all_arrived: dict[str, list[dict | None]]
@@ -157,6 +173,17 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
         for m in methods
         if m != BASELINE
     }
+    steps_to_hold = {
+        m: None
+        if threshold is None
+        else first_step_holding(bands[m]["reward"], threshold, config.reach_min_step)
+        for m in methods
+    }
+    hold_ratios = {
+        m: steps_to_hold[m] / base if base and steps_to_hold[m] is not None else None
+        for m in methods
+        if m != BASELINE
+    }
     by_method = {
         m: sorted((r for r in runs if r.method == m), key=lambda r: r.seed) for m in methods
     }
@@ -166,6 +193,8 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
         threshold=threshold,
         steps_to_reach=steps_to_reach,
         ratios=ratios,
+        steps_to_hold=steps_to_hold,
+        hold_ratios=hold_ratios,
         collision_free={
             m: [first_collision_free(r.evals) for r in rs] for m, rs in by_method.items()
         },

@@ -81,7 +81,8 @@ def render(
         "4000-step windowed step reward; DDPG often falls back after it, so its final level is not "
         f"what it can reach); a method *reaches* it at the first step (from step {report.reach_min_step:,} "
         f"on) its seed-mean curve is within {report.reach_tolerance:.0%} "
-        "of the span of ddpg's curve below the plateau; *collision-free* is the first evaluation "
+        "of the span of ddpg's curve below the plateau, and *holds* it from the first step "
+        "after which the curve never falls below that level again; *collision-free* is the first evaluation "
         f"({missions} seeded missions, laser noise off, deterministic actor) with no collision "
         "(a robot that stands still passes it too, so the arrivals stand beside it); *learner "
         "wall-clock* is the seconds the run's learner process had been running when that "
@@ -114,6 +115,21 @@ def render(
         ["1"] + [_fmt(ratios[m], 2) for m in others],
         f"<= {TARGET_RATIO}",
         verdict({m: ratios[m] is not None and ratios[m] <= TARGET_RATIO for m in others}),
+    )
+    row(
+        "steps after which it holds ddpg's plateau to the end",
+        [_fmt(summary.steps_to_hold[m]) for m in methods],
+    )
+    row(
+        "ratio of those steps to ddpg's steps to reach",
+        ["-"] + [_fmt(summary.hold_ratios[m], 2) for m in others],
+        f"(stricter; <= {TARGET_RATIO})",
+        verdict(
+            {
+                m: summary.hold_ratios[m] is not None and summary.hold_ratios[m] <= TARGET_RATIO
+                for m in others
+            }
+        ),
     )
     free = summary.collision_free
 

@@ -201,3 +201,27 @@ def test_variant_parsing():
     assert parse_variant("fd-pre=ddpgfd,demo_pretrain_updates=10,per_alpha=0.5") == Method(
         "fd-pre", "ddpgfd", ("demo_pretrain_updates=10", "per_alpha=0.5")
     )
+
+
+def test_holding_the_plateau_ignores_an_early_touch():
+    touch = [(s, 6.0 if s <= 1500 else -5.0 if s < 8000 else 6.0) for s in range(0, 20_001, 500)]
+    data = [
+        RunRecord("ddpg", 0, 1, ramp(12_000, 5.0), [], []),
+        RunRecord("ddpgfd", 0, 2, touch, [], []),
+    ]
+    s = summarize(data)
+    assert s.steps_to_reach["ddpgfd"] < 2_000  # the early touch counts as reaching
+    assert 7_500 <= s.steps_to_hold["ddpgfd"] <= 8_100  # but it holds only from 8,000
+    assert s.hold_ratios["ddpgfd"] == pytest.approx(
+        s.steps_to_hold["ddpgfd"] / s.steps_to_reach["ddpg"]
+    )
+    assert s.steps_to_hold["ddpg"] is not None  # a ramp that stays up holds too
+
+
+def test_a_curve_that_ends_below_never_holds():
+    from app.experiment.report import Band, first_step_holding
+
+    steps = np.array([0.0, 1000, 2000, 3000])
+    assert first_step_holding(Band(steps, np.array([0, 5, 5, 0.0]), steps, steps), 4.0) is None
+    assert first_step_holding(Band(steps, np.array([5, 0, 5, 5.0]), steps, steps), 4.0) == 2000
+    assert first_step_holding(Band(steps, np.array([5, 5, 5, 5.0]), steps, steps), 4.0) == 0
