@@ -167,23 +167,22 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
         else first_step_reaching(bands[m]["reward"], threshold, config.reach_min_step)
         for m in methods
     }
-    base = steps_to_reach[BASELINE]
-    ratios = {
-        m: steps_to_reach[m] / base if base and steps_to_reach[m] is not None else None
-        for m in methods
-        if m != BASELINE
-    }
     steps_to_hold = {
         m: None
         if threshold is None
         else first_step_holding(bands[m]["reward"], threshold, config.reach_min_step)
         for m in methods
     }
-    hold_ratios = {
-        m: steps_to_hold[m] / base if base and steps_to_hold[m] is not None else None
-        for m in methods
-        if m != BASELINE
-    }
+    base = steps_to_reach[BASELINE]
+
+    def per_baseline(steps: dict[str, int | None]) -> dict[str, float | None]:
+        """Each method's steps divided by ddpg's steps to reach (None where either is)."""
+        return {
+            m: steps[m] / base if base and steps[m] is not None else None
+            for m in methods
+            if m != BASELINE
+        }
+
     by_method = {
         m: sorted((r for r in runs if r.method == m), key=lambda r: r.seed) for m in methods
     }
@@ -192,9 +191,9 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
         plateau=plateau,
         threshold=threshold,
         steps_to_reach=steps_to_reach,
-        ratios=ratios,
+        ratios=per_baseline(steps_to_reach),
         steps_to_hold=steps_to_hold,
-        hold_ratios=hold_ratios,
+        hold_ratios=per_baseline(steps_to_hold),
         collision_free={
             m: [first_collision_free(r.evals) for r in rs] for m, rs in by_method.items()
         },

@@ -104,6 +104,9 @@ def render(
         """Which of the methods other than ddpg meet a target."""
         return ", ".join(f"{m}: {'yes' if good else 'no'}" for m, good in ok.items())
 
+    def at_most(values: dict, limit: float) -> dict[str, bool]:
+        return {m: values[m] is not None and values[m] <= limit for m in others}
+
     others = [m for m in methods if m != BASELINE]
     reach, ratios = summary.steps_to_reach, summary.ratios
     row(
@@ -114,7 +117,7 @@ def render(
         "ratio of steps to ddpg's",
         ["1"] + [_fmt(ratios[m], 2) for m in others],
         f"<= {TARGET_RATIO}",
-        verdict({m: ratios[m] is not None and ratios[m] <= TARGET_RATIO for m in others}),
+        verdict(at_most(ratios, TARGET_RATIO)),
     )
     row(
         "steps after which it holds ddpg's plateau to the end",
@@ -124,12 +127,7 @@ def render(
         "ratio of those steps to ddpg's steps to reach",
         ["-"] + [_fmt(summary.hold_ratios[m], 2) for m in others],
         f"(stricter; <= {TARGET_RATIO})",
-        verdict(
-            {
-                m: summary.hold_ratios[m] is not None and summary.hold_ratios[m] <= TARGET_RATIO
-                for m in others
-            }
-        ),
+        verdict(at_most(summary.hold_ratios, TARGET_RATIO)),
     )
     free = summary.collision_free
 
@@ -146,7 +144,7 @@ def render(
         f"first evaluation with no collision in its {missions} missions, median step over seeds",
         [_fmt(free_steps[m]) for m in methods],
         f"<= {TARGET_STEPS:,} steps",
-        verdict({m: free_steps[m] is not None and free_steps[m] <= TARGET_STEPS for m in others}),
+        verdict(at_most(free_steps, TARGET_STEPS)),
     )
     row(
         "learner wall-clock to that evaluation, median",
@@ -154,10 +152,8 @@ def render(
         f"<= {TARGET_WALL_S} s",
         verdict(
             {
-                m: free_steps[m] is not None
-                and free_steps[m] <= TARGET_STEPS
-                and free_wall[m] <= TARGET_WALL_S
-                for m in others
+                m: steps_ok and free_wall[m] <= TARGET_WALL_S
+                for m, steps_ok in at_most(free_steps, TARGET_STEPS).items()
             }
         ),
     )

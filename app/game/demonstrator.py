@@ -34,7 +34,8 @@ class DemonstratorConfig:
     """Half width (m) of the lane that must be free. Above the reward's 0.5 m near-obstacle
     zone (-80 a step), as a player who knows the score keeps: at 0.42 m (robot half width
     plus a margin) it spent 9% of its corridor steps in that zone and scored -0.2 a step; at
-    0.55 m none, +8.7 a step, with the same 19 of 20 arrivals (seeds 1000-1019)."""
+    0.55 m none, +8.7 a step, with the same 19 of 20 arrivals (seeds 1000-1019;
+    ``scripts/demonstrator-quality corridor 0.42 0.55``)."""
     lookahead: float = 1.6
     """A heading counts as open when its lane is free this far (or up to the goal)."""
     min_open: float = 0.55

@@ -84,8 +84,8 @@ class Critic(nn.Module):
         h2 = torch.relu_(torch.addmm(trunk, action, self.merge_action.weight.t()))
         h3 = torch.relu_(self.third(h2))
         q = self.q_out(h3).squeeze(-1)
-        # ReLU' is 1 where the output is > 0, else 0: sign() of a ReLU output, which is ~20x
-        # faster on the CPU than building a boolean mask with a comparison
+        # ReLU' is 1 where the output is > 0, else 0: sign() of a ReLU output, one pass and no
+        # boolean tensor (a comparison mask plus a multiply was much slower on this CPU)
         d3 = torch.sign(h3).mul_(self.q_out.weight)
         d2 = (d3 @ self.third.weight).mul_(torch.sign(h2))
         return q, d2 @ self.merge_action.weight
