@@ -6,7 +6,8 @@ Each figure is measured beside its baseline in the same run, on the same data:
   ``nn.Sequential`` actor and a critic that concatenates ``[h, a]``, holding the agent's own
   weights; plain Adam, a Python loop for the soft update, actor loss backpropagated through
   the unfrozen critic), and against that same baseline extended with the DDPGfD priority by
-  ``autograd.grad``;
+  ``autograd.grad``; and, to show what oneDNN adds, the navcoach update with its large
+  products sent to MKL (:func:`app.learner.backprop.use_onednn`);
 - PER sample + priority update at capacity 1,000,000 in transitions/s, against the released
   code's approach (``np.random.choice`` over the renormalised ``p^alpha`` array).
 """
@@ -23,6 +24,7 @@ import numpy as np
 import torch
 
 from app.game.layout import ACT_DIM, OBS_DIM
+from app.learner import backprop
 from app.learner.config import LearnerConfig
 from app.learner.ddpg import DDPGAgent, td_target
 from app.learner.networks import Actor, Critic
@@ -200,9 +202,19 @@ def bench_updates(
     batch = _random_batch(batch_size, np.random.default_rng(0))
     plain = BaselineDDPG(agent, with_priorities=False)
     with_prio = BaselineDDPG(agent, with_priorities=True)
+    mkl_agent = copy.deepcopy(agent)
+
+    def mkl_only() -> None:
+        previous = backprop.use_onednn(False)
+        try:
+            mkl_agent.update(batch)
+        finally:
+            backprop.use_onednn(previous)
+
     return _best_rates(
         {
             "navcoach": lambda: agent.update(batch),
+            "navcoach_mkl": mkl_only,
             "plain": lambda: plain.update(batch),
             "plain_prio": lambda: with_prio.update(batch),
         },
@@ -277,17 +289,20 @@ def _report(args: argparse.Namespace, seconds: float, rounds: int) -> str:
         "",
         "| batch | navcoach update (incl. priorities) | plain DDPG update | speed-up "
         "| plain + priorities by autograd.grad | speed-up | target >= "
-        f"{UPDATE_TARGET}x vs plain |",
-        "|---:|---:|---:|---:|---:|---:|---|",
+        f"{UPDATE_TARGET}x vs plain | navcoach, large products by MKL instead of oneDNN "
+        "| speed-up |",
+        "|---:|---:|---:|---:|---:|---:|---|---:|---:|",
     ]
     for bs in args.learner_batches:
         r = bench_updates(bs, seconds, rounds)
         s1, s2 = r["navcoach"].cpu / r["plain"].cpu, r["navcoach"].cpu / r["plain_prio"].cpu
+        s3 = r["navcoach_mkl"].cpu / r["plain"].cpu
         met = "met" if s1 >= UPDATE_TARGET else "NOT met"
         lines.append(
             f"| {bs} | {r['navcoach'].cpu:.1f} ({r['navcoach'].wall:.1f}) "
             f"| {r['plain'].cpu:.1f} ({r['plain'].wall:.1f}) | {s1:.2f}x "
-            f"| {r['plain_prio'].cpu:.1f} ({r['plain_prio'].wall:.1f}) | {s2:.2f}x | {met} |"
+            f"| {r['plain_prio'].cpu:.1f} ({r['plain_prio'].wall:.1f}) | {s2:.2f}x | {met} "
+            f"| {r['navcoach_mkl'].cpu:.1f} ({r['navcoach_mkl'].wall:.1f}) | {s3:.2f}x |"
         )
     capacity = QUICK_CAPACITY if args.quick else PER_CAPACITY
     buf = _filled_buffer(capacity)

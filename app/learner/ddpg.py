@@ -4,19 +4,15 @@ Priority (REFERENCE.md section 1): ``p_i = delta_i^2 + lambda |grad_a Q(s_i, a_i
 plus ``eps_D`` for demonstrations only. Bootstrapping stops at ``terminated`` and goes on
 through ``truncated`` (a time limit is not a terminal state).
 
-Where the time goes and what is saved (see ``navcoach bench learner``):
-- ``grad_a Q`` comes out of the critic's own backward pass: the critic loss gradient with
-  respect to Q_i is a per-sample scalar ``g_i``, so backpropagating ``g`` with the batch actions
-  as leaves gives ``g_i * grad_a Q_i`` for free, and dividing by ``g_i`` recovers the
-  gradient. ``|g_i|`` is floored at ``G_FLOOR`` so that a sample with a zero TD error still
-  yields its gradient; what that adds to the weight gradients is ~1e-20 of a unit step.
-- The actor step needs only dQ/da at a = pi(s): the critic computes it by a short hand-written
-  backward pass (no critic graph, no critic weight gradients), and ``pi`` is backpropagated
-  from it. Both steps use the critic as it was before this update (as the gradients of one
-  update are commonly taken), so the state's share of the second layer, one of the critic's
-  two large matrix products, is computed once for the stored and the actor's actions. The
-  reported actor loss is -mean Q(s, pi(s)) from that same pass.
-- Fused Adam, gradients set to None, and one ``_foreach_lerp_`` per network for the soft update.
+The gradients come from the hand-written passes in :mod:`app.learner.backprop` (why: there),
+not from autograd:
+- ``grad_a Q`` at the stored actions comes out of the critic's backward pass for the critic's
+  own step (a unit gradient at Q first, the loss's per-sample scale after).
+- The actor's step needs only dQ/da at a = pi(s). Both steps use the critic as it was before
+  this update (as the gradients of one update are commonly taken), so the state's share of
+  the critic's second layer, one of its two large matrix products, is computed once for the
+  stored and the actor's actions. The reported actor loss is -mean Q(s, pi(s)) from that pass.
+- Fused Adam, and one ``_foreach_lerp_`` per network for the soft update.
 
 Optional behaviour cloning (``bc_weight`` > 0, not in the paper): the actor's loss gains
 ``bc_weight * mean|Q(s, a)| * mean over kept demonstration rows of |pi(s) - a|^2``; a row is
@@ -32,12 +28,10 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from app.learner import backprop
 from app.learner.config import LearnerConfig
 from app.learner.networks import Actor, Critic
 from app.learner.replay import Batch
-
-G_FLOOR = 1e-20
-"""Smallest |dL/dQ_i| used in the backward pass; its weight-gradient leak is ~1e-20 relative."""
 
 
 class UpdateStats(NamedTuple):
@@ -119,35 +113,29 @@ class DDPGAgent:
         x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
         return self.actor(x)[0].numpy()
 
+    @torch.no_grad()
     def update(self, batch: Batch) -> UpdateStats:
         cfg = self.config
-        with torch.no_grad():
-            next_q = self.critic_target(batch.next_obs, self.actor_target(batch.next_obs))
-            target = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
+        next_pi = backprop.actor_forward(self.actor_target, batch.next_obs).action
+        next_q = backprop.critic_forward(self.critic_target, batch.next_obs, next_pi).q
+        target = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
 
-        # critic: weighted squared TD error, with grad_a Q recovered from the same backward
-        actions = batch.actions.detach().clone().requires_grad_(True)
-        trunk = self.critic.trunk(batch.obs)
-        q = self.critic.head(trunk, actions)
-        td_error = (target - q).detach()
-        n = q.shape[0]
-        g = (-2.0 / n) * batch.weights * td_error  # dL/dQ_i of mean(w * (y - Q)^2)
-        g_safe = torch.where(g >= 0, g.clamp(min=G_FLOOR), g.clamp(max=-G_FLOOR))
-        self.critic_opt.zero_grad(set_to_none=True)
-        q.backward(g_safe)
-        grad_a = actions.grad / g_safe.unsqueeze(-1)
+        # both gradients from the critic before its step, which changes its weights in place
+        c = backprop.critic_forward(self.critic, batch.obs, batch.actions)
+        unit = backprop.critic_unit_backward(self.critic, c)  # unit.action: grad_a Q(s, a)
+        a = backprop.actor_forward(self.actor, batch.obs)
+        c_pi = backprop.critic_head(self.critic, c.obs, c.h1, c.trunk, a.action)
+        dq_dpi = backprop.critic_unit_backward(self.critic, c_pi).action
 
-        # actor: ascend Q(s, pi(s)) of the same (pre-step) critic, reusing its state trunk;
-        # dQ/da comes from the critic's hand-written action gradient, so no critic graph is
-        # built or walked. Taken before the critic's step, which changes its weights in place.
-        pi = self.actor(batch.obs)
-        q_pi, dq_da = self.critic.action_gradient(trunk.detach(), pi.detach())
+        td_error = target - c.q
+        n = td_error.shape[0]
+        backprop.critic_backward(self.critic, c, unit, (-2.0 / n) * batch.weights * td_error)
         self.critic_opt.step()
-        grad_pi = dq_da * (-1.0 / n)
+
+        grad_pi = dq_dpi * (-1.0 / n)  # d/dpi of -mean Q(s, pi(s))
         if cfg.bc_weight > 0:
-            grad_pi += bc_gradient(pi.detach(), batch, q.detach(), q_pi, cfg)
-        self.actor_opt.zero_grad(set_to_none=True)
-        pi.backward(grad_pi)
+            grad_pi += bc_gradient(a.action, batch, c.q, c_pi.q, cfg)
+        backprop.actor_backward(self.actor, a, grad_pi)
         self.actor_opt.step()
 
         for target_params, params in self._pairs:
@@ -155,10 +143,10 @@ class DDPGAgent:
         self.updates += 1
         return UpdateStats(
             critic_loss=(batch.weights * td_error.square()).mean(),
-            actor_loss=-q_pi.mean(),
-            q_mean=q.detach().mean(),
+            actor_loss=-c_pi.q.mean(),
+            q_mean=c.q.mean(),
             demo_fraction=batch.is_demo.float().mean(),
-            priorities=priorities(td_error, grad_a, batch.is_demo, cfg),
+            priorities=priorities(td_error, unit.action, batch.is_demo, cfg),
         )
 
     def state_dict(self) -> dict:

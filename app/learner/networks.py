@@ -44,11 +44,9 @@ class Critic(nn.Module):
 
     The second layer takes ``[h, a]``; it is held as two matrices, ``merge_state`` (for h) and
     ``merge_action`` (for a), whose sum is exactly ``Linear(hidden + act_dim)`` of the
-    concatenation. Split, the state's share can be computed once per update for two actions.
-
-    ReLUs work in place on the fresh output of the layer below (the actor's too): autograd
-    allows it, as no layer's backward needs its own output, and it saves one 1 MB tensor per
-    activation at batch 512 (``navcoach bench learner``).
+    concatenation. Split, the state's share can be computed once per update for two actions
+    (:mod:`app.learner.backprop`, which holds the update's own forward and backward passes;
+    these modules serve acting, evaluation, export and the tests' autograd references).
     """
 
     def __init__(self, hidden: int = 500, obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM):
@@ -60,32 +58,6 @@ class Critic(nn.Module):
         self.q_out = nn.Linear(hidden, 1)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.head(self.trunk(obs), action)
-
-    def trunk(self, obs: torch.Tensor) -> torch.Tensor:
-        """The state's share of the second layer: the same for every action."""
-        return self.merge_state(torch.relu_(self.state_in(obs)))
-
-    def head(self, trunk: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        h2 = torch.relu_(torch.addmm(trunk, action, self.merge_action.weight.t()))
+        h1 = torch.relu_(self.state_in(obs))
+        h2 = torch.relu_(torch.addmm(self.merge_state(h1), action, self.merge_action.weight.t()))
         return self.q_out(torch.relu_(self.third(h2))).squeeze(-1)
-
-    @torch.no_grad()
-    def action_gradient(
-        self, trunk: torch.Tensor, action: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(Q(s, a), dQ(s, a)/da) per sample from a precomputed :meth:`trunk`, the gradient
-        by a hand-written backward pass through the layers above the action.
-
-        Autograd would keep a graph and also differentiate the layers' other inputs; here
-        only what leads to the two action columns is multiplied out. Used for the actor's
-        step (at a = pi(s)); equals ``autograd.grad(Q.sum(), a)`` (tested).
-        """
-        h2 = torch.relu_(torch.addmm(trunk, action, self.merge_action.weight.t()))
-        h3 = torch.relu_(self.third(h2))
-        q = self.q_out(h3).squeeze(-1)
-        # ReLU' is 1 where the output is > 0, else 0: sign() of a ReLU output, one pass and no
-        # boolean tensor (a comparison mask plus a multiply was much slower on this CPU)
-        d3 = torch.sign(h3).mul_(self.q_out.weight)
-        d2 = (d3 @ self.third.weight).mul_(torch.sign(h2))
-        return q, d2 @ self.merge_action.weight

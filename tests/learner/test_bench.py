@@ -32,7 +32,16 @@ def test_update_bench_and_baseline_agree_on_the_priorities():
     batch = bench._random_batch(8, np.random.default_rng(0))
     np.testing.assert_allclose(baseline.update(batch), agent.update(batch).priorities, rtol=1e-5)
     r = bench.bench_updates(16, 0.3, 1, hidden=16)
-    assert set(r) == {"navcoach", "plain", "plain_prio"}
+    assert set(r) == {"navcoach", "navcoach_mkl", "plain", "plain_prio"}
+
+
+def test_the_mkl_only_variant_restores_the_fused_path():
+    before = bench.backprop.use_onednn(True)
+    try:
+        bench.bench_updates(8, 0.2, 1, hidden=300)  # wide enough for the large-product path
+        assert bench.backprop._large(300, 300)
+    finally:
+        bench.backprop.use_onednn(before)
 
 
 def test_report_has_a_table_with_targets(monkeypatch):
@@ -40,7 +49,9 @@ def test_report_has_a_table_with_targets(monkeypatch):
     monkeypatch.setattr(
         bench,
         "bench_updates",
-        lambda bs, s, r: dict.fromkeys(("navcoach", "plain", "plain_prio"), bench.Rate(10.0, 9.0)),
+        lambda bs, s, r: dict.fromkeys(
+            ("navcoach", "navcoach_mkl", "plain", "plain_prio"), bench.Rate(10.0, 9.0)
+        ),
     )
     args = argparse.Namespace(
         learner_batches=[32], learner_seconds=0.4, learner_rounds=1, learner_threads=1, quick=True

@@ -168,14 +168,25 @@ def test_split_second_layer_equals_one_dense_layer_on_the_concatenation():
     )
 
 
-def test_hand_written_action_gradient_equals_autograd():
-    critic = Critic(24)
-    obs, a = torch.rand(50, 28), (torch.rand(50, 2) * 2 - 1).requires_grad_(True)
-    q = critic(obs, a)
-    (expected,) = torch.autograd.grad(q.sum(), a)
-    q2, grad = critic.action_gradient(critic.trunk(obs).detach(), a.detach())
-    np.testing.assert_allclose(grad.numpy(), expected.numpy(), rtol=1e-5, atol=1e-7)
-    np.testing.assert_allclose(q2.numpy(), q.detach().numpy(), rtol=1e-6)
+def test_critic_step_equals_the_autograd_critic_loss_step():
+    cfg = TINY.replace(critic_lr=1e-2)
+    agent = DDPGAgent(cfg, seed=0)
+    batch = random_batch()
+    reference = DDPGAgent(cfg, seed=0)
+    reference.load_state_dict(agent.state_dict())
+    agent.update(batch)
+    critic = reference.critic
+    with torch.no_grad():
+        next_q = reference.critic_target(batch.next_obs, reference.actor_target(batch.next_obs))
+        y = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
+    opt = torch.optim.Adam(critic.parameters(), lr=cfg.critic_lr)
+    opt.load_state_dict(reference.critic_opt.state_dict())
+    loss = (batch.weights * (y - critic(batch.obs, batch.actions)).square()).mean()
+    opt.zero_grad()
+    loss.backward()
+    opt.step()
+    for p, r in zip(agent.critic.parameters(), critic.parameters(), strict=True):
+        np.testing.assert_allclose(p.detach().numpy(), r.detach().numpy(), rtol=1e-4, atol=1e-6)
 
 
 def test_actor_step_equals_the_autograd_actor_loss_step():

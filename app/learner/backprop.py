@@ -1,0 +1,166 @@
+"""Hand-written forward and backward passes of the actor and critic, for :meth:`DDPGAgent.update`.
+
+The modules in :mod:`app.learner.networks` hold the weights and serve inference and export;
+the update runs these passes instead of autograd because (``navcoach bench learner`` measures
+the whole update against a plain autograd one):
+- only the gradients the update uses are multiplied out: the actor's step needs dQ/da from
+  the critic, not the critic's weight gradients, and the action is the only input whose
+  gradient the critic's own step needs;
+- the critic's backward pass first runs with a unit gradient at Q, which gives dQ/da per
+  sample (the priority's ``|grad_a Q|^2``) for free, and the loss's per-sample scale is applied
+  afterwards;
+- the 500 x 500 matrix products run through oneDNN with the bias and the ReLU fused into
+  them, where this torch build has that kernel (it is what ``torch.compile`` uses on CPU);
+  on the AMD CPU of ``docs/benchmarks.md`` that beats MKL's ``addmm`` (the bench times the
+  update both ways). Smaller products stay with MKL, which is faster for them. Both compute
+  in float32.
+
+Every pass equals autograd on the modules (``tests/learner/test_backprop.py``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import nn
+
+from app.learner.networks import Actor, Critic
+
+LARGE = 256
+"""A product runs through oneDNN when both its inner and its output width are at least this."""
+
+_FUSED = getattr(torch.ops.mkldnn, "_linear_pointwise", None)
+_onednn = _FUSED is not None and torch.backends.mkldnn.is_available()
+
+
+def use_onednn(enabled: bool) -> bool:
+    """Route the large products through oneDNN (the default where available) or MKL; returns
+    the previous setting. ``navcoach bench learner`` times the update both ways."""
+    global _onednn
+    previous, _onednn = _onednn, enabled and _FUSED is not None
+    return previous
+
+
+def _large(inner: int, width: int) -> bool:
+    return _onednn and inner >= LARGE and width >= LARGE
+
+
+def dense(x: torch.Tensor, layer: nn.Linear, relu: bool) -> torch.Tensor:
+    """``relu?(x @ W^T + b)``."""
+    if _large(layer.in_features, layer.out_features):
+        return _FUSED(x, layer.weight, layer.bias, "relu" if relu else "none", [], "")
+    y = torch.addmm(layer.bias, x, layer.weight.t())
+    return y.relu_() if relu else y
+
+
+def matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``a @ b`` (a gradient flowing down through a layer of weight ``b``)."""
+    if _large(a.shape[1], b.shape[1]):
+        return _FUSED(a, b.t(), None, "none", [], "")
+    return a @ b
+
+
+def weight_grad(d: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``d^T @ x``: a layer's weight gradient from its output gradient and its input."""
+    if _large(d.shape[1], x.shape[1]):
+        return _FUSED(d.t(), x.t(), None, "none", [], "")
+    return d.t() @ x
+
+
+def relu_backward(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """``grad`` where the ReLU's output is positive, else 0 (autograd's own kernel)."""
+    return torch.ops.aten.threshold_backward(grad, out, 0.0)
+
+
+def _set_grads(layer: nn.Linear, d: torch.Tensor, x: torch.Tensor) -> None:
+    layer.weight.grad = weight_grad(d, x)
+    if layer.bias is not None:
+        layer.bias.grad = d.sum(0)
+
+
+class CriticPass(NamedTuple):
+    """What the critic's backward pass needs from its forward pass."""
+
+    obs: torch.Tensor
+    action: torch.Tensor
+    h1: torch.Tensor
+    trunk: torch.Tensor
+    """The state's share of the second layer (before its ReLU): the same for every action."""
+    h2: torch.Tensor
+    h3: torch.Tensor
+    q: torch.Tensor
+
+
+def critic_forward(critic: Critic, obs: torch.Tensor, action: torch.Tensor) -> CriticPass:
+    h1 = dense(obs, critic.state_in, relu=True)
+    trunk = dense(h1, critic.merge_state, relu=False)
+    return critic_head(critic, obs, h1, trunk, action)
+
+
+def critic_head(
+    critic: Critic, obs: torch.Tensor, h1: torch.Tensor, trunk: torch.Tensor, action: torch.Tensor
+) -> CriticPass:
+    """The layers from the action's join up, for a ``trunk`` computed once per batch."""
+    h2 = torch.addmm(trunk, action, critic.merge_action.weight.t()).relu_()
+    h3 = dense(h2, critic.third, relu=True)
+    q = torch.addmv(critic.q_out.bias, h3, critic.q_out.weight[0])
+    return CriticPass(obs, action, h1, trunk, h2, h3, q)
+
+
+class UnitGradient(NamedTuple):
+    """dQ_i with respect to the second and third layers' outputs (before their ReLU), and to
+    the action, for a gradient of 1 at each Q_i."""
+
+    d2: torch.Tensor
+    d3: torch.Tensor
+    action: torch.Tensor
+
+
+def critic_unit_backward(critic: Critic, p: CriticPass) -> UnitGradient:
+    d3 = relu_backward(critic.q_out.weight.expand_as(p.h3), p.h3)
+    d2 = relu_backward(matmul(d3, critic.third.weight), p.h2)
+    return UnitGradient(d2, d3, d2 @ critic.merge_action.weight)
+
+
+def critic_backward(critic: Critic, p: CriticPass, unit: UnitGradient, g: torch.Tensor) -> None:
+    """Set the critic's ``.grad`` for a loss whose gradient at ``Q_i`` is ``g_i``."""
+    scale = g.unsqueeze(-1)
+    d3, d2 = unit.d3 * scale, unit.d2 * scale
+    critic.q_out.weight.grad = (g @ p.h3).unsqueeze(0)
+    critic.q_out.bias.grad = g.sum().reshape(1)
+    _set_grads(critic.third, d3, p.h2)
+    _set_grads(critic.merge_state, d2, p.h1)
+    critic.merge_action.weight.grad = weight_grad(d2, p.action)
+    d1 = relu_backward(matmul(d2, critic.merge_state.weight), p.h1)
+    _set_grads(critic.state_in, d1, p.obs)
+
+
+def _linears(actor: Actor) -> list[nn.Linear]:
+    return [m for m in actor.body if isinstance(m, nn.Linear)]
+
+
+class ActorPass(NamedTuple):
+    inputs: list[torch.Tensor]
+    """Each dense layer's input: the observation, then the hidden layers' ReLU outputs."""
+    action: torch.Tensor
+
+
+def actor_forward(actor: Actor, obs: torch.Tensor) -> ActorPass:
+    *hidden, out = _linears(actor)
+    inputs = [obs]
+    for layer in hidden:
+        inputs.append(dense(inputs[-1], layer, relu=True))
+    z = dense(inputs[-1], out, relu=False)
+    return ActorPass(inputs, torch.cat([torch.sigmoid(z[:, :1]), torch.tanh(z[:, 1:])], dim=-1))
+
+
+def actor_backward(actor: Actor, p: ActorPass, grad_action: torch.Tensor) -> None:
+    """Set the actor's ``.grad`` for a loss whose gradient at its action is ``grad_action``."""
+    v, w = p.action[:, :1], p.action[:, 1:]
+    d = torch.cat([grad_action[:, :1] * v * (1 - v), grad_action[:, 1:] * (1 - w * w)], dim=-1)
+    layers = _linears(actor)
+    for i in range(len(layers) - 1, -1, -1):
+        _set_grads(layers[i], d, p.inputs[i])
+        if i > 0:
+            d = relu_backward(matmul(d, layers[i].weight), p.inputs[i])
