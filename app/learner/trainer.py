@@ -9,8 +9,8 @@ Resume rule (no transition lost or counted twice): the pool is the record of exp
 self-play step counts once it is in the pool (steps are written in blocks of ``flush_steps``
 and at every episode end and checkpoint). A learner started again for the same run loads
 all of this run's ``agent`` transitions and the demonstrations from the pool into its buffer,
-continues its step counter from the number of its own transitions there, closes the episode
-that was open as ``aborted`` (its stored steps stay valid transitions), and takes networks,
+continues its step counter from the number of its own transitions there, closes the episodes
+its run left open as ``aborted`` (their stored steps stay valid transitions), and takes networks,
 optimisers, noise and random states from its newest checkpoint. Steps made after the last
 write and before the kill were never stored and are not counted; gradient steps made after
 the last checkpoint are redone from the checkpoint's networks.
@@ -150,10 +150,7 @@ class Trainer:
                 message=f"rebuilding the buffer: {self.env_steps} own steps",
             )
         self.episodes = len(episode_ids)
-        if episode_ids:
-            last = self.pool.get_episode(max(episode_ids))
-            if last is not None and last["outcome"] is None:
-                self._end_in_pool(last["id"], "aborted")
+        self.pool.abort_open_episodes(run_id=self.run_id)
         latest = ckpt.latest_checkpoint(self.checkpoint_root, self.run_id)
         if latest is None:
             how = "fresh networks" if self.env_steps else "fresh start"

@@ -206,25 +206,33 @@ class Pool(StatsQueries, RunRecords):
             ended_at=stamp,
         )
 
-    def abort_open_episodes(self, idle_for_s: float | None = None) -> int:
+    def abort_open_episodes(
+        self, idle_for_s: float | None = None, *, run_id: int | None = None
+    ) -> int:
         """Mark episodes left open by a process that died as ``aborted``; returns how many.
 
         By default an episode is left over when its writer is gone (see ``writers.py``): a
         dead process on this host, or another host's episode idle for
         ``config.foreign_idle_s``. Live games of other processes and hosts stay open. With
         ``idle_for_s``, every open episode without a step for that long is closed instead.
+        With ``run_id``, every open episode of that learner run is closed: a run has one
+        learner at a time, so when it starts, whatever its run left open is left over (even
+        an episode opened just before a kill, with no step stored yet).
         """
         stamp = now()
         if idle_for_s is not None:
             idle_for_s = validation.finite("idle_for_s", idle_for_s)
         last = func.coalesce(EPISODES.c.last_step_at, EPISODES.c.started_at)
         query = select(EPISODES.c.id, EPISODES.c.writer, last).where(EPISODES.c.outcome.is_(None))
+        if run_id is not None:
+            query = query.where(EPISODES.c.run_id == validation.optional_int("run_id", run_id))
         me = writers.current()
         with self._writer.begin() as conn:
             left = [
                 episode_id
                 for episode_id, writer, last_at in conn.execute(query)
-                if _left_over(writer, (stamp - utc(last_at)).total_seconds(), idle_for_s, me,
+                if run_id is not None
+                or _left_over(writer, (stamp - utc(last_at)).total_seconds(), idle_for_s, me,
                               self.config.foreign_idle_s)
             ]  # fmt: skip
             if not left:

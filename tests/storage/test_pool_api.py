@@ -210,6 +210,24 @@ def test_abort_open_episodes_keeps_their_steps_and_closes_only_open_ones(pool):
     assert episodes[ended]["outcome"] == "timeout"
 
 
+def test_abort_open_episodes_of_a_run_closes_all_it_left_open_and_nothing_else(pool):
+    run, other = (
+        pool.create_run("cluttered", "ddpgfd", {}),
+        pool.create_run("cluttered", "ddpg", {}),
+    )
+    with_steps = start(pool, "agent", run_id=run)
+    pool.append_steps(with_steps, **make_steps(2))
+    empty = start(pool, "agent", run_id=run)  # opened just before the kill
+    elsewhere = start(pool, "agent", run_id=other)
+    live_game = start(pool)
+    assert pool.abort_open_episodes(run_id=run) == 2
+    episodes = {e["id"]: e for e in pool.recent_episodes()}
+    assert episodes[with_steps]["outcome"] == episodes[empty]["outcome"] == "aborted"
+    assert episodes[elsewhere]["outcome"] is None and episodes[live_game]["outcome"] is None
+    with pytest.raises(PoolError, match="run_id"):
+        pool.abort_open_episodes(run_id="x")
+
+
 def test_runs_heartbeats_metrics_and_checkpoints(pool):
     run = pool.create_run("cluttered", "ddpgfd", {"steps": 100, "lr": 1e-4})
     got = pool.get_run(run)
