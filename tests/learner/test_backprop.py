@@ -1,5 +1,6 @@
 """The update's hand-written passes against autograd on the same modules, at the real width
-(500, where the large products take the oneDNN path) and at a small one (plain MKL)."""
+(500, where the large products take the oneDNN path, and again with it switched off) and at a
+small one (MKL only)."""
 
 from __future__ import annotations
 
@@ -16,12 +17,18 @@ def close(got: torch.Tensor, expected: torch.Tensor) -> None:
     np.testing.assert_allclose(got.numpy(), expected.detach().numpy(), rtol=1e-4, atol=1e-5 * scale)
 
 
+@pytest.fixture(params=[(500, True), (500, False), (24, True)], ids=["500", "500-mkl", "24"])
+def hidden(request):
+    previous = backprop.use_onednn(request.param[1])
+    yield request.param[0]
+    backprop.use_onednn(previous)
+
+
 def inputs(n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
     return torch.rand(n, 28, generator=g), torch.rand(n, 2, generator=g) * 2 - 1
 
 
-@pytest.mark.parametrize("hidden", [500, 24])
 def test_critic_passes_equal_autograd(hidden):
     torch.manual_seed(0)
     critic = Critic(hidden)
@@ -51,7 +58,6 @@ def test_critic_head_reuses_the_state_share_for_another_action():
     close(head.q, critic(obs, other))
 
 
-@pytest.mark.parametrize("hidden", [500, 24])
 def test_actor_passes_equal_autograd(hidden):
     torch.manual_seed(0)
     actor = Actor(hidden)
