@@ -69,12 +69,12 @@ def machine_summary() -> str:
     )
 
 
-def write_section(doc: Path, name: str, body: str, command: str) -> None:
+def write_section(doc: Path, name: str, body: str, command: str, machine: str) -> None:
     """Replace (or append) the section marked ``<!-- bench:NAME -->`` in ``doc``."""
     stamp = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     section = (
         f"<!-- bench:{name} -->\n"
-        f"Command: `{command}`  \nMachine: {machine_summary()}  \nMeasured: {stamp}\n\n"
+        f"Command: `{command}`  \nMachine: {machine}  \nMeasured: {stamp}\n\n"
         f"{body.strip()}\n"
         f"<!-- /bench:{name} -->"
     )
@@ -91,10 +91,12 @@ def write_section(doc: Path, name: str, body: str, command: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     names = list(BENCHES) if args.which == "all" else [args.which]
+    # taken before the first section is written, which would make the tree look modified
+    machine = machine_summary()
     for name in names:
         body = importlib.import_module(BENCHES[name]).run_bench(args)
         print(body)
         if not args.no_write:
-            write_section(args.doc, name, body, "navcoach " + shlex.join(sys.argv[1:]))
+            write_section(args.doc, name, body, "navcoach " + shlex.join(sys.argv[1:]), machine)
             print(f"wrote section '{name}' of {args.doc}", file=sys.stderr)
     return 0

@@ -92,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
         pool.close()
     report = ReportConfig()
     summary = summarize(records, report)
+    machine = machine_summary()  # before the figures change tracked files (a "-dirty" commit)
     figures = write_figures(config.world, summary, records, args.out)
     text = render(
         world=config.world,
@@ -101,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
         else f"{args.mode} (custom)",
         # the command that produces these figures (a --report-only rewrite shows the same)
         command="navcoach " + shlex.join(a for a in sys.argv[1:] if a != "--report-only"),
-        machine=f"{machine_summary()} (this page's); {config.jobs} learners at once",
+        machine=f"{machine} (this page's); {config.jobs} learners at once",
         measured=dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         demos=demos,
         summary=summary,
