@@ -9,6 +9,7 @@ lambda 0.2, eps 0.2, eps_D 0.4. A preset is a named set of overrides and nothing
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +32,10 @@ class LearnerConfig:
     """Adam learning rate of the critic (paper: 1e-4)."""
     gamma: float = 0.90
     """Discount factor (released code: 0.90)."""
+    reward_scale: float = 1.0
+    """Factor on every reward in the TD target, for the reward-scale ablation. The pool keeps
+    the unscaled rewards and the reported step rewards are unscaled; Q values (and the mean Q
+    metric) are in scaled units."""
     tau: float = 0.01
     """Soft target update rate (released code: 0.01)."""
     batch_size: int = 512
@@ -117,10 +122,15 @@ class LearnerConfig:
                 raise LearnerConfigError(
                     f"learner config field {name!r} must be {typ.__name__}, got {value!r}"
                 )
+            if typ is float and not math.isfinite(value):
+                raise LearnerConfigError(
+                    f"learner config field {name!r} must be a finite number, got {value!r}"
+                )
         positive = (
             "hidden",
             "actor_lr",
             "critic_lr",
+            "reward_scale",
             "batch_size",
             "buffer_size",
             "per_beta_steps",

@@ -118,7 +118,7 @@ class DDPGAgent:
         cfg = self.config
         next_pi = backprop.actor_forward(self.actor_target, batch.next_obs).action
         next_q = backprop.critic_forward(self.critic_target, batch.next_obs, next_pi).q
-        target = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
+        target = td_target(batch.rewards * cfg.reward_scale, next_q, batch.terminated, cfg.gamma)
 
         # both gradients from the critic before its step, which changes its weights in place
         c = backprop.critic_forward(self.critic, batch.obs, batch.actions)

@@ -48,6 +48,12 @@ def test_round_trip_and_validation_name_the_field():
         LearnerConfig(batch_size=2.5)
     with pytest.raises(LearnerConfigError, match="unknown preset"):
         preset_config("td3")
+    for field in ("actor_lr", "noise_sigma", "reward_scale"):  # NaN passes every "> 0" check
+        for bad in (float("nan"), float("inf")):
+            with pytest.raises(LearnerConfigError, match=f"'{field}' must be a finite number"):
+                LearnerConfig(**{field: bad})
+    with pytest.raises(LearnerConfigError, match="'reward_scale' must be > 0"):
+        LearnerConfig(reward_scale=0)
     assert issubclass(LearnerConfigError, ValueError)
 
 

@@ -79,6 +79,17 @@ def test_update_uses_the_targets_and_weights():
     assert stats.demo_fraction.item() == pytest.approx(batch.is_demo.float().mean().item())
 
 
+def test_reward_scale_multiplies_the_rewards_in_the_target():
+    cfg = TINY.replace(gamma=0.0, reward_scale=2.5)
+    agent = DDPGAgent(cfg, seed=0)
+    batch = random_batch()
+    with torch.no_grad():
+        q = agent.critic(batch.obs, batch.actions)
+    stats = agent.update(batch)
+    expected = (batch.weights * (2.5 * batch.rewards - q) ** 2).mean()
+    assert stats.critic_loss.item() == pytest.approx(expected.item(), rel=1e-5)
+
+
 def test_priority_terms_and_grad_a_from_the_shared_backward_pass():
     cfg = LearnerConfig(hidden=32, per_lambda=0.2, per_eps=0.2, per_eps_demo=0.4)
     agent = DDPGAgent(cfg, seed=1)
