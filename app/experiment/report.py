@@ -57,6 +57,8 @@ class RunRecord:
     """The run's status in the pool; the results page names runs that did not finish."""
     commit: str | None = None
     """The code the run was created with (not recorded by runs made before 2026-12-13 13:10)."""
+    demo_fraction: list[tuple[int, float]] = field(default_factory=list)
+    """(env step, share of demonstrations in the batches sampled since the previous row)"""
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,8 @@ class ReportConfig:
     reach_tolerance: float = 0.05
     reach_min_step: int = 1000
     grid_points: int = 200
+    early_steps: int = 5000
+    """The demonstrations' share of the sampled batches is reported up to this step too."""
 
 
 @dataclass
@@ -141,6 +145,9 @@ class Summary:
     """Per method, per seed: the first evaluation where every mission arrived (or None)."""
     final_eval: dict[str, list[dict | None]]
     bands: dict[str, dict[str, Band]]
+    demo_share: dict[str, tuple[float | None, float | None]]
+    """Per method: the mean share of demonstrations in its sampled batches up to
+    ``early_steps`` and over the whole run (None without metric rows)."""
 
 
 def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> Summary:
@@ -203,4 +210,17 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
             for m, rs in by_method.items()
         },
         bands=bands,
+        demo_share={
+            m: (
+                mean_share(rs, config.early_steps),
+                mean_share(rs, None),
+            )
+            for m, rs in by_method.items()
+        },
     )
+
+
+def mean_share(runs: list[RunRecord], up_to: int | None) -> float | None:
+    """The mean of the runs' demonstration-share rows (up to step ``up_to``)."""
+    values = [v for r in runs for step, v in r.demo_fraction if up_to is None or step <= up_to]
+    return float(np.mean(values)) if values else None

@@ -172,6 +172,14 @@ def render(
             for m in methods
         }
         row(label, [_fmt(statistics.mean(v), 3) if v else "n/a" for v in vals.values()])
+    row(
+        f"share of demonstrations in the sampled batches, mean up to step "
+        f"{report.early_steps:,} / over the run",
+        [
+            " / ".join("n/a" if x is None else f"{x:.2f}" for x in summary.demo_share[m])
+            for m in methods
+        ],
+    )
     lines += [
         "",
         "## Per seed",

@@ -327,7 +327,7 @@ def collect(pool: Pool, jobs: list[Job]) -> list[RunRecord]:
     for job in jobs:
         run = pool.get_run(job.run_id)
         started = dt.datetime.fromisoformat(run["created_at"])
-        series = pool.metrics(job.run_id, ["reward_mean", "q_mean"])
+        series = pool.metrics(job.run_id, ["reward_mean", "q_mean", "demo_fraction"])
         evals = []
         for ck in pool.checkpoints(job.run_id):
             res = ck["eval_results"]
@@ -346,6 +346,7 @@ def collect(pool: Pool, jobs: list[Job]) -> list[RunRecord]:
                 evals=evals,
                 status=run["status"],
                 commit=run["config"].get("commit"),
+                demo_fraction=series.get("demo_fraction", []),
             )
         )
     return records

@@ -92,6 +92,8 @@ def test_results_page_and_figures(tmp_path):
     )  # fmt: skip
     assert "| steps to reach ddpg's plateau" in text and "| ddpgfd: yes |" in text
     assert "cluttered_reward.png" in text
+    assert "| share of demonstrations in the sampled batches, mean up to step 5,000" in text
+    assert "| n/a / n/a | n/a / n/a |" in text  # these records carry no share rows
 
 
 def test_an_early_spike_is_not_reaching_the_plateau():
@@ -225,3 +227,14 @@ def test_a_curve_that_ends_below_never_holds():
     assert first_step_holding(Band(steps, np.array([0, 5, 5, 0.0]), steps, steps), 4.0) is None
     assert first_step_holding(Band(steps, np.array([5, 0, 5, 5.0]), steps, steps), 4.0) == 2000
     assert first_step_holding(Band(steps, np.array([5, 5, 5, 5.0]), steps, steps), 4.0) == 0
+
+
+def test_demonstration_share_early_and_over_the_run():
+    fd = RunRecord("ddpgfd", 0, 2, ramp(10_000, 5.0), [], [])
+    fd.demo_fraction = [(2_000, 0.6), (4_000, 0.4), (8_000, 0.1), (10_000, 0.1)]
+    plain = RunRecord("ddpg", 0, 1, ramp(10_000, 5.0), [], [])
+    plain.demo_fraction = [(2_000, 0.0), (10_000, 0.0)]
+    s = summarize([plain, fd, RunRecord("fd-x", 0, 3, ramp(10_000, 5.0), [], [])])
+    assert s.demo_share["ddpgfd"] == pytest.approx((0.5, 0.3))
+    assert s.demo_share["ddpg"] == (0.0, 0.0)
+    assert s.demo_share["fd-x"] == (None, None)  # no metric rows (an older run)
