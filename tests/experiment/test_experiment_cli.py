@@ -86,6 +86,8 @@ def test_sigterm_stops_the_learners_with_a_checkpoint(tmp_path):
     import signal
     import time
 
+    import sqlalchemy
+
     data = tmp_path / "exp"
     argv = [
         sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered",
@@ -105,6 +107,8 @@ def test_sigterm_stops_the_learners_with_a_checkpoint(tmp_path):
             pool = Pool.from_url(f"sqlite:///{db}")
             try:
                 steps = [r["step"] for r in pool.list_runs() if r["status"] == "running"]
+            except sqlalchemy.exc.OperationalError:  # the file exists, its schema not yet
+                continue
             finally:
                 pool.close()
             if len(steps) == 2 and min(steps) > 200:
