@@ -179,53 +179,53 @@ def test_split_second_layer_equals_one_dense_layer_on_the_concatenation():
     )
 
 
-def test_critic_step_equals_the_autograd_critic_loss_step():
-    cfg = TINY.replace(critic_lr=1e-2)
+def agent_and_reference(cfg: LearnerConfig) -> tuple[DDPGAgent, DDPGAgent]:
     agent = DDPGAgent(cfg, seed=0)
-    batch = random_batch()
     reference = DDPGAgent(cfg, seed=0)
     reference.load_state_dict(agent.state_dict())
-    agent.update(batch)
-    critic = reference.critic
-    with torch.no_grad():
-        next_q = reference.critic_target(batch.next_obs, reference.actor_target(batch.next_obs))
-        y = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
-    opt = torch.optim.Adam(critic.parameters(), lr=cfg.critic_lr)
-    opt.load_state_dict(reference.critic_opt.state_dict())
-    loss = (batch.weights * (y - critic(batch.obs, batch.actions)).square()).mean()
+    return agent, reference
+
+
+def assert_one_adam_step_of(loss, reference, opt_state: dict, lr: float, stepped) -> None:
+    """One autograd Adam step of ``loss`` on ``reference`` gives ``stepped``'s weights."""
+    opt = torch.optim.Adam(reference.parameters(), lr=lr)
+    opt.load_state_dict(opt_state)
     opt.zero_grad()
     loss.backward()
     opt.step()
-    for p, r in zip(agent.critic.parameters(), critic.parameters(), strict=True):
+    for p, r in zip(stepped.parameters(), reference.parameters(), strict=True):
         np.testing.assert_allclose(p.detach().numpy(), r.detach().numpy(), rtol=1e-4, atol=1e-6)
+
+
+def test_critic_step_equals_the_autograd_critic_loss_step():
+    cfg = TINY.replace(critic_lr=1e-2)
+    agent, reference = agent_and_reference(cfg)
+    batch = random_batch()
+    agent.update(batch)
+    with torch.no_grad():
+        next_q = reference.critic_target(batch.next_obs, reference.actor_target(batch.next_obs))
+        y = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
+    critic = reference.critic
+    loss = (batch.weights * (y - critic(batch.obs, batch.actions)).square()).mean()
+    assert_one_adam_step_of(loss, critic, reference.critic_opt.state_dict(), 1e-2, agent.critic)
 
 
 def test_actor_step_equals_the_autograd_actor_loss_step():
     cfg = TINY.replace(actor_lr=1e-2)
-    agent = DDPGAgent(cfg, seed=0)
+    agent, reference = agent_and_reference(cfg)
     batch = random_batch()
-    reference = DDPGAgent(cfg, seed=0)
-    reference.load_state_dict(agent.state_dict())
     agent.update(batch)
     # the reference: the textbook actor loss through autograd, on the critic of before the step
     actor = reference.actor
-    opt = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
-    opt.load_state_dict(reference.actor_opt.state_dict())
     loss = -reference.critic(batch.obs, actor(batch.obs)).mean()
-    opt.zero_grad()
-    loss.backward()
-    opt.step()
-    for p, r in zip(agent.actor.parameters(), actor.parameters(), strict=True):
-        np.testing.assert_allclose(p.detach().numpy(), r.detach().numpy(), rtol=1e-4, atol=1e-6)
+    assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
 
 
 @pytest.mark.parametrize("q_filter", [True, False])
 def test_behaviour_cloning_step_equals_the_autograd_loss_step(q_filter):
     cfg = TINY.replace(actor_lr=1e-2, bc_weight=0.4, bc_q_filter=q_filter)
-    agent = DDPGAgent(cfg, seed=0)
+    agent, reference = agent_and_reference(cfg)
     batch = random_batch()
-    reference = DDPGAgent(cfg, seed=0)
-    reference.load_state_dict(agent.state_dict())
     critic, actor = reference.critic, reference.actor
     with torch.no_grad():
         q = critic(batch.obs, batch.actions)
@@ -233,16 +233,10 @@ def test_behaviour_cloning_step_equals_the_autograd_loss_step(q_filter):
     keep = batch.is_demo & (q > q_pi) if q_filter else batch.is_demo
     assert 0 < int(keep.sum()) < int(batch.is_demo.sum()) or not q_filter  # the filter bites
     agent.update(batch)
-    opt = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
-    opt.load_state_dict(reference.actor_opt.state_dict())
     pi = actor(batch.obs)
     bc = ((pi - batch.actions).square().sum(-1) * keep).sum() / keep.sum()
     loss = -critic(batch.obs, pi).mean() + cfg.bc_weight * q.abs().mean() * bc
-    opt.zero_grad()
-    loss.backward()
-    opt.step()
-    for p, r in zip(agent.actor.parameters(), actor.parameters(), strict=True):
-        np.testing.assert_allclose(p.detach().numpy(), r.detach().numpy(), rtol=1e-4, atol=1e-6)
+    assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
 
 
 def test_behaviour_cloning_without_kept_rows_adds_nothing():
