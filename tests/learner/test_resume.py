@@ -13,7 +13,9 @@ import pytest
 
 from tests.learner.helpers import store_scripted_episode
 
-STEPS = 300
+STEPS = 2000
+"""Long enough that the learner (about 400 steps/s at these sizes) is still running when the
+test acts on what it has stored."""
 TIMEOUT_S = 240
 
 
@@ -28,7 +30,7 @@ def learner(url, run_id, ckpt_dir, data_dir):
         "--steps", str(STEPS), "--seed", "4", "--run-id", str(run_id), "--database-url", url,
         "--checkpoint-dir", str(ckpt_dir), "--episode-steps", "40",
         "--set", "hidden=32", "--set", "batch_size=32", "--set", "learning_starts=32",
-        "--set", "checkpoint_every=50", "--set", "eval_every=0", "--set", "flush_steps=8",
+        "--set", "checkpoint_every=200", "--set", "eval_every=0", "--set", "flush_steps=8",
         "--set", "heartbeat_s=0.5", "--set", "buffer_size=5000",
     ]  # fmt: skip
     env = {**os.environ, "NAVCOACH_DATA_DIR": str(data_dir)}
@@ -60,14 +62,12 @@ def test_resume_after_sigkill(tmp_path):
     ckpt_dir = tmp_path / "ckpt"
 
     first = learner(url, run_id, ckpt_dir, tmp_path)
-    wait_for(
-        lambda: (
-            pool.checkpoints(run_id)
-            and own(pool, run_id)[0] >= pool.checkpoints(run_id)[-1]["step"] + 20
-        ),
-        "a checkpoint and 20 more steps",
-        first,
-    )
+
+    def checkpoint_and_20_more_steps() -> bool:
+        checkpoints = pool.checkpoints(run_id)  # read once: a newer one may land meanwhile
+        return bool(checkpoints) and own(pool, run_id)[0] >= checkpoints[-1]["step"] + 20
+
+    wait_for(checkpoint_and_20_more_steps, "a checkpoint and 20 more steps", first)
     first.send_signal(signal.SIGKILL)
     first.wait(30)
     first.stderr.close()
