@@ -4,8 +4,8 @@ The modules in :mod:`app.learner.networks` hold the weights and serve inference 
 the update runs these passes instead of autograd because (``navcoach bench learner`` measures
 the whole update against a plain autograd one):
 - only the gradients the update uses are multiplied out: the actor's step needs dQ/da from
-  the critic, not the critic's weight gradients, and the action is the only input whose
-  gradient the critic's own step needs;
+  the critic, not the critic's weight gradients, and the critic's own step needs no
+  gradient for the observation;
 - the critic's backward pass first runs with a unit gradient at Q, which gives dQ/da per
   sample (the priority's ``|grad_a Q|^2``) for free, and the loss's per-sample scale is applied
   afterwards;
