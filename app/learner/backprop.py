@@ -20,18 +20,24 @@ Every pass equals autograd on the modules (``tests/learner/test_backprop.py``).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import NamedTuple
 
 import torch
 from torch import nn
 
+from app.learner.config import PRECISIONS
 from app.learner.networks import Actor, Critic
 
 LARGE = 256
-"""A product runs through oneDNN when both its inner and its output width are at least this."""
+"""A product is large (oneDNN, bfloat16 when asked) when its inner and output widths are at
+least this; the narrow ones (the observation, the action, the outputs) stay with MKL in
+float32."""
 
 _FUSED = getattr(torch.ops.mkldnn, "_linear_pointwise", None)
 _onednn = _FUSED is not None and torch.backends.mkldnn.is_available()
+_bfloat16 = False
 
 
 def use_onednn(enabled: bool) -> bool:
@@ -42,30 +48,53 @@ def use_onednn(enabled: bool) -> bool:
     return previous
 
 
-def _large(inner: int, width: int) -> bool:
-    return _onednn and inner >= LARGE and width >= LARGE
+@contextmanager
+def precision(name: str) -> Iterator[None]:
+    """Inside, the large products take ``name`` inputs: ``bfloat16`` rounds both factors to
+    bfloat16 and returns the float32 of the result (Sapphire Rapids' AMX and AVX512-BF16 run
+    such a product about 6x faster than float32; other CPUs emulate it, slower). Everything
+    else, the narrow products, Adam, the targets and the priorities, stays float32."""
+    if name not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {name!r}")
+    global _bfloat16
+    previous, _bfloat16 = _bfloat16, name == "bfloat16"
+    try:
+        yield
+    finally:
+        _bfloat16 = previous
+
+
+def _product(
+    a: torch.Tensor, b: torch.Tensor, bias: torch.Tensor | None = None, relu: bool = False
+) -> torch.Tensor:
+    """``relu?(a @ b + bias)``, by the kernel and in the precision set for its size."""
+    if a.shape[1] < LARGE or b.shape[1] < LARGE:
+        y = a @ b if bias is None else torch.addmm(bias, a, b)
+        return y.relu_() if relu else y
+    if _bfloat16:
+        a, b = a.bfloat16(), b.bfloat16()
+        bias = None if bias is None else bias.bfloat16()
+    if _onednn:
+        y = _FUSED(a, b.t(), bias, "relu" if relu else "none", [], "")
+    else:
+        y = a @ b if bias is None else torch.addmm(bias, a, b)
+        y = y.relu_() if relu else y
+    return y.float() if _bfloat16 else y
 
 
 def dense(x: torch.Tensor, layer: nn.Linear, relu: bool) -> torch.Tensor:
     """``relu?(x @ W^T + b)``."""
-    if _large(layer.in_features, layer.out_features):
-        return _FUSED(x, layer.weight, layer.bias, "relu" if relu else "none", [], "")
-    y = torch.addmm(layer.bias, x, layer.weight.t())
-    return y.relu_() if relu else y
+    return _product(x, layer.weight.t(), layer.bias, relu)
 
 
 def matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """``a @ b`` (a gradient flowing down through a layer of weight ``b``)."""
-    if _large(a.shape[1], b.shape[1]):
-        return _FUSED(a, b.t(), None, "none", [], "")
-    return a @ b
+    return _product(a, b)
 
 
 def weight_grad(d: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     """``d^T @ x``: a layer's weight gradient from its output gradient and its input."""
-    if _large(d.shape[1], x.shape[1]):
-        return _FUSED(d.t(), x.t(), None, "none", [], "")
-    return d.t() @ x
+    return _product(d.t(), x)
 
 
 def relu_backward(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:

@@ -19,6 +19,7 @@ class LearnerConfigError(ValueError):
 
 
 NOISE_KINDS = ("gaussian", "ou")
+PRECISIONS = ("float32", "bfloat16")
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,11 @@ class LearnerConfig:
     """Gradient steps per environment step (released code: one every 5 steps)."""
     learning_starts: int = 1000
     """Transitions the buffer must hold before the first gradient step."""
+    update_precision: str = "float32"
+    """Precision of the update's large (hidden x hidden) matrix products: 'float32', or
+    'bfloat16' (both factors rounded to bfloat16, the product accumulated and returned in
+    float32; Adam, the targets and the priorities stay float32). bfloat16 is several times
+    faster on CPUs with AMX or AVX512-BF16 and slower on others (``navcoach bench learner``)."""
     torch_threads: int = 1
     """Intra-op threads for torch; 0 leaves torch's default. One, because the learner shares
     the cores with its own simulation and the server: on a busy 2-core machine two threads
@@ -179,6 +185,11 @@ class LearnerConfig:
         if self.noise not in NOISE_KINDS:
             raise LearnerConfigError(
                 f"learner config field 'noise' must be one of {NOISE_KINDS}, got {self.noise!r}"
+            )
+        if self.update_precision not in PRECISIONS:
+            raise LearnerConfigError(
+                f"learner config field 'update_precision' must be one of {PRECISIONS}, "
+                f"got {self.update_precision!r}"
             )
         if self.batch_size > self.buffer_size:
             raise LearnerConfigError(

@@ -115,6 +115,11 @@ class DDPGAgent:
 
     @torch.no_grad()
     def update(self, batch: Batch) -> UpdateStats:
+        """One gradient step of critic and actor, the soft target update, the new priorities."""
+        with backprop.precision(self.config.update_precision):
+            return self._update(batch)
+
+    def _update(self, batch: Batch) -> UpdateStats:
         cfg = self.config
         next_pi = backprop.actor_forward(self.actor_target, batch.next_obs).action
         next_q = backprop.critic_forward(self.critic_target, batch.next_obs, next_pi).q

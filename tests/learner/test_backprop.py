@@ -76,4 +76,4 @@ def test_actor_passes_equal_autograd(hidden):
 def test_the_large_products_take_the_fused_path_where_this_build_has_it():
     """If this fails after a torch upgrade, the update silently lost its fastest kernel."""
     assert torch.backends.mkldnn.is_available()
-    assert backprop._large(500, 500) and not backprop._large(28, 500)
+    assert backprop._FUSED is not None and backprop._onednn

@@ -39,7 +39,7 @@ def test_the_mkl_only_variant_restores_the_fused_path():
     before = bench.backprop.use_onednn(True)
     try:
         bench.bench_updates(8, 0.2, 1, hidden=300)  # wide enough for the large-product path
-        assert bench.backprop._large(300, 300)
+        assert bench.backprop._onednn
     finally:
         bench.backprop.use_onednn(before)
 
