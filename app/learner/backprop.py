@@ -9,13 +9,16 @@ the whole update against a plain autograd one):
 - the critic's backward pass first runs with a unit gradient at Q, which gives dQ/da per
   sample (the priority's ``|grad_a Q|^2``) for free, and the loss's per-sample scale is applied
   afterwards;
-- the 500 x 500 matrix products run through oneDNN with the bias and the ReLU fused into
-  them, where this torch build has that kernel (it is what ``torch.compile`` uses on CPU);
-  on the AMD CPU of ``docs/benchmarks.md`` that beats MKL's ``addmm`` (the bench times the
-  update both ways). Smaller products stay with MKL, which is faster for them. Both compute
-  in float32.
+- the 500 x 500 dense layers run through oneDNN with the bias and the ReLU fused into the
+  product, where this torch build has that kernel (it is what ``torch.compile`` uses on CPU);
+  the bare products of the backward pass, whose operands are transposed views, go to MKL,
+  which reads them in place (oneDNN was 10-25% slower on those on the Xeon of
+  ``docs/benchmarks.md``). Narrow products stay with MKL in float32;
+- with ``precision("bfloat16")`` (``LearnerConfig.update_precision``) the large products
+  round their factors to bfloat16 and return float32, which AMX runs about 6x faster.
 
-Every pass equals autograd on the modules (``tests/learner/test_backprop.py``).
+Every pass equals autograd on the modules in float32, and stays within bfloat16's rounding of
+it (``tests/learner/test_backprop.py``).
 """
 
 from __future__ import annotations
@@ -41,8 +44,8 @@ _bfloat16 = False
 
 
 def use_onednn(enabled: bool) -> bool:
-    """Route the large products through oneDNN (the default where available) or MKL; returns
-    the previous setting. ``navcoach bench learner`` times the update both ways."""
+    """Route the large dense layers through oneDNN (the default where available) or MKL;
+    returns the previous setting. ``navcoach bench learner`` times the update both ways."""
     global _onednn
     previous, _onednn = _onednn, enabled and _FUSED is not None
     return previous
@@ -74,7 +77,7 @@ def _product(
     if _bfloat16:
         a, b = a.bfloat16(), b.bfloat16()
         bias = None if bias is None else bias.bfloat16()
-    if _onednn:
+    if _onednn and bias is not None:
         y = _FUSED(a, b.t(), bias, "relu" if relu else "none", [], "")
     else:
         y = a @ b if bias is None else torch.addmm(bias, a, b)

@@ -6,8 +6,11 @@ Each figure is measured beside its baseline in the same run, on the same data:
   ``nn.Sequential`` actor and a critic that concatenates ``[h, a]``, holding the agent's own
   weights; plain Adam, a Python loop for the soft update, actor loss backpropagated through
   the unfrozen critic), and against that same baseline extended with the DDPGfD priority by
-  ``autograd.grad``; and, to show what oneDNN adds, the navcoach update with its large
-  products sent to MKL (:func:`app.learner.backprop.use_onednn`);
+  ``autograd.grad``; to show what oneDNN adds, the navcoach update with its large dense
+  layers sent to MKL (:func:`app.learner.backprop.use_onednn`); and, for
+  ``update_precision='bfloat16'``, the navcoach update in bfloat16 against the plain one in
+  float32 and under ``torch.autocast(bfloat16)`` (the straightforward way to the same
+  hardware);
 - PER sample + priority update at capacity 1,000,000 in transitions/s, against the released
   code's approach (``np.random.choice`` over the renormalised ``p^alpha`` array).
 """
@@ -103,8 +106,9 @@ class PlainCritic(torch.nn.Module):
 class BaselineDDPG:
     """The update as most tutorials write it, on the same networks and optimiser settings."""
 
-    def __init__(self, agent: DDPGAgent, with_priorities: bool):
+    def __init__(self, agent: DDPGAgent, with_priorities: bool, autocast: bool = False):
         self.cfg = agent.config
+        self.autocast = autocast
         self.actor = PlainActor(agent.actor)
         self.critic = PlainCritic(agent.critic)
         self.actor_target = PlainActor(agent.actor_target).requires_grad_(False)
@@ -114,6 +118,10 @@ class BaselineDDPG:
         self.with_priorities = with_priorities
 
     def update(self, batch: Batch) -> np.ndarray | None:
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.autocast):
+            return self._update(batch)
+
+    def _update(self, batch: Batch) -> np.ndarray | None:
         cfg = self.cfg
         with torch.no_grad():
             next_q = self.critic_target(batch.next_obs, self.actor_target(batch.next_obs))
@@ -202,7 +210,10 @@ def bench_updates(
     batch = _random_batch(batch_size, np.random.default_rng(0))
     plain = BaselineDDPG(agent, with_priorities=False)
     with_prio = BaselineDDPG(agent, with_priorities=True)
+    autocast = BaselineDDPG(agent, with_priorities=False, autocast=True)
     mkl_agent = copy.deepcopy(agent)
+    bf16_agent = copy.deepcopy(agent)
+    bf16_agent.config = config.replace(update_precision="bfloat16")
 
     def mkl_only() -> None:
         previous = backprop.use_onednn(False)
@@ -215,8 +226,10 @@ def bench_updates(
         {
             "navcoach": lambda: agent.update(batch),
             "navcoach_mkl": mkl_only,
+            "navcoach_bf16": lambda: bf16_agent.update(batch),
             "plain": lambda: plain.update(batch),
             "plain_prio": lambda: with_prio.update(batch),
+            "plain_autocast": lambda: autocast.update(batch),
         },
         seconds,
         rounds,
@@ -277,6 +290,14 @@ def run_bench(args: argparse.Namespace) -> str:
         torch.set_num_threads(threads_before)
 
 
+def _cell(r: dict[str, Rate], name: str) -> str:
+    return f"{r[name].cpu:.1f} ({r[name].wall:.1f})"
+
+
+def _ratio(r: dict[str, Rate], name: str, baseline: str) -> str:
+    return f"{r[name].cpu / r[baseline].cpu:.2f}x"
+
+
 def _report(args: argparse.Namespace, seconds: float, rounds: int) -> str:
     lines = [
         f"torch {torch.__version__}, {torch.get_num_threads()} intra-op thread(s) (the "
@@ -285,24 +306,39 @@ def _report(args: argparse.Namespace, seconds: float, rounds: int) -> str:
         f"benchmark process come first (other users of this shared machine do not change "
         f"them); per wall-clock second in brackets.",
         "",
-        "Gradient updates per second, same networks, same batch, same run:",
+        "Gradient updates per second, same networks, same batch, same run. In float32, the "
+        "learner's default (`update_precision`), against the issue's target:",
         "",
         "| batch | navcoach update (incl. priorities) | plain DDPG update | speed-up "
-        "| plain + priorities by autograd.grad | speed-up | target >= "
-        f"{UPDATE_TARGET}x vs plain | navcoach, large products by MKL instead of oneDNN "
-        "| speed-up |",
-        "|---:|---:|---:|---:|---:|---:|---|---:|---:|",
+        f"| target >= {UPDATE_TARGET}x vs plain | plain + priorities by autograd.grad "
+        "| speed-up | navcoach, large dense layers by MKL instead of oneDNN | speed-up |",
+        "|---:|---:|---:|---:|---|---:|---:|---:|---:|",
     ]
-    for bs in args.learner_batches:
-        r = bench_updates(bs, seconds, rounds)
-        s1, s2 = r["navcoach"].cpu / r["plain"].cpu, r["navcoach"].cpu / r["plain_prio"].cpu
-        s3 = r["navcoach_mkl"].cpu / r["plain"].cpu
-        met = "met" if s1 >= UPDATE_TARGET else "NOT met"
+    results = {bs: bench_updates(bs, seconds, rounds) for bs in args.learner_batches}
+    for bs, r in results.items():
+        met = "met" if r["navcoach"].cpu / r["plain"].cpu >= UPDATE_TARGET else "NOT met"
         lines.append(
-            f"| {bs} | {r['navcoach'].cpu:.1f} ({r['navcoach'].wall:.1f}) "
-            f"| {r['plain'].cpu:.1f} ({r['plain'].wall:.1f}) | {s1:.2f}x "
-            f"| {r['plain_prio'].cpu:.1f} ({r['plain_prio'].wall:.1f}) | {s2:.2f}x | {met} "
-            f"| {r['navcoach_mkl'].cpu:.1f} ({r['navcoach_mkl'].wall:.1f}) | {s3:.2f}x |"
+            f"| {bs} | {_cell(r, 'navcoach')} | {_cell(r, 'plain')} "
+            f"| {_ratio(r, 'navcoach', 'plain')} | {met} | {_cell(r, 'plain_prio')} "
+            f"| {_ratio(r, 'navcoach', 'plain_prio')} | {_cell(r, 'navcoach_mkl')} "
+            f"| {_ratio(r, 'navcoach_mkl', 'plain')} |"
+        )
+    lines += [
+        "",
+        "With `update_precision=bfloat16` (the large products' factors rounded to bfloat16, "
+        "float32 everywhere else), against the plain update in float32 and under "
+        "`torch.autocast('cpu', torch.bfloat16)`:",
+        "",
+        "| batch | navcoach update, bfloat16 products | speed-up vs plain float32 "
+        "| plain DDPG update under autocast | speed-up vs plain float32 "
+        "| navcoach bfloat16 vs plain autocast |",
+        "|---:|---:|---:|---:|---:|---:|",
+    ]
+    for bs, r in results.items():
+        lines.append(
+            f"| {bs} | {_cell(r, 'navcoach_bf16')} | {_ratio(r, 'navcoach_bf16', 'plain')} "
+            f"| {_cell(r, 'plain_autocast')} | {_ratio(r, 'plain_autocast', 'plain')} "
+            f"| {_ratio(r, 'navcoach_bf16', 'plain_autocast')} |"
         )
     capacity = QUICK_CAPACITY if args.quick else PER_CAPACITY
     buf = _filled_buffer(capacity)

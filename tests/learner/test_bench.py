@@ -32,7 +32,14 @@ def test_update_bench_and_baseline_agree_on_the_priorities():
     batch = bench._random_batch(8, np.random.default_rng(0))
     np.testing.assert_allclose(baseline.update(batch), agent.update(batch).priorities, rtol=1e-5)
     r = bench.bench_updates(16, 0.3, 1, hidden=16)
-    assert set(r) == {"navcoach", "navcoach_mkl", "plain", "plain_prio"}
+    assert set(r) == {
+        "navcoach",
+        "navcoach_mkl",
+        "navcoach_bf16",
+        "plain",
+        "plain_prio",
+        "plain_autocast",
+    }
 
 
 def test_the_mkl_only_variant_restores_the_fused_path():
@@ -49,13 +56,16 @@ def test_report_has_a_table_with_targets(monkeypatch):
     monkeypatch.setattr(
         bench,
         "bench_updates",
-        lambda bs, s, r: dict.fromkeys(
-            ("navcoach", "navcoach_mkl", "plain", "plain_prio"), bench.Rate(10.0, 9.0)
-        ),
+        lambda bs, s, r: {
+            **dict.fromkeys(("navcoach", "navcoach_mkl", "plain", "plain_prio"), bench.Rate(10, 9)),
+            "navcoach_bf16": bench.Rate(30.0, 29.0),
+            "plain_autocast": bench.Rate(20.0, 19.0),
+        },
     )
     args = argparse.Namespace(
         learner_batches=[32], learner_seconds=0.4, learner_rounds=1, learner_threads=1, quick=True
     )
     text = bench.run_bench(args)
-    assert "| 32 | 10.0 (9.0) | 10.0 (9.0) | 1.00x" in text and "NOT met" in text
+    assert "| 32 | 10.0 (9.0) | 10.0 (9.0) | 1.00x | NOT met |" in text
+    assert "| 32 | 30.0 (29.0) | 3.00x | 20.0 (19.0) | 2.00x | 1.50x |" in text
     assert "released code" in text

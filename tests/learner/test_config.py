@@ -42,6 +42,8 @@ def test_round_trip_and_validation_name_the_field():
         LearnerConfig(hidden=0)
     with pytest.raises(LearnerConfigError, match="'noise'"):
         LearnerConfig(noise="uniform")
+    with pytest.raises(LearnerConfigError, match="'update_precision' must be one of"):
+        LearnerConfig(update_precision="float16")
     with pytest.raises(LearnerConfigError, match="unknown learner config field"):
         LearnerConfig.from_dict({"lr": 1})
     with pytest.raises(LearnerConfigError, match="'batch_size' must be int"):
