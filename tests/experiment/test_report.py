@@ -94,6 +94,8 @@ def test_results_page_and_figures(tmp_path):
     assert "cluttered_reward.png" in text
     assert "| share of demonstrations in the sampled batches, mean up to step 5,000" in text
     assert "| n/a / n/a | n/a / n/a |" in text  # these records carry no share rows
+    assert "| learner wall-clock to the last evaluation, mean over seeds" in text
+    assert "| 400 s | 400 s |" in text  # the last evaluation, step 20,000, at wall_s 400
 
 
 def test_an_early_spike_is_not_reaching_the_plateau():
