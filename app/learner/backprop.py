@@ -51,6 +51,15 @@ def use_onednn(enabled: bool) -> bool:
     return previous
 
 
+def native_bfloat16() -> bool:
+    """Whether this CPU multiplies bfloat16 in hardware (AMX or AVX512-BF16); elsewhere
+    oneDNN and MKL emulate it, slower than float32."""
+    return any(
+        getattr(torch.cpu, probe, lambda: False)()
+        for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    )
+
+
 @contextmanager
 def precision(name: str) -> Iterator[None]:
     """Inside, the large products take ``name`` inputs: ``bfloat16`` rounds both factors to

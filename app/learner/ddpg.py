@@ -23,6 +23,7 @@ Q values are already computed above, so the term costs no matrix product.
 from __future__ import annotations
 
 import copy
+import warnings
 from typing import NamedTuple
 
 import numpy as np
@@ -94,6 +95,12 @@ class DDPGAgent:
 
     def __init__(self, config: LearnerConfig, seed: int = 0):
         self.config = config
+        if config.update_precision == "bfloat16" and not backprop.native_bfloat16():
+            warnings.warn(
+                "update_precision='bfloat16' on a CPU without AMX or AVX512-BF16: the products "
+                "are emulated and the update is slower than in float32",
+                stacklevel=2,
+            )
         torch.manual_seed(seed)
         self.actor = Actor(config.hidden)
         self.critic = Critic(config.hidden)

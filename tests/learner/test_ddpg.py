@@ -246,3 +246,40 @@ def test_behaviour_cloning_without_kept_rows_adds_nothing():
     pi = torch.rand(16, 2)
     grad = bc_gradient(pi, batch, torch.ones(16), torch.zeros(16), TINY.replace(bc_weight=1.0))
     assert torch.equal(grad, torch.zeros_like(pi))
+
+
+def test_bfloat16_update_follows_the_float32_one():
+    """Wide enough (300) for the large products to take bfloat16: one update's gradients point
+    where float32's do (the weights after Adam's first step are not compared: it moves each
+    weight by about lr whatever its gradient's size, so a tiny gradient's flipped sign shows
+    at full size), and repeated updates fit the batch."""
+    config = TINY.replace(hidden=300, batch_size=64, critic_lr=1e-3)
+    fp32 = DDPGAgent(config, seed=0)
+    bf16 = DDPGAgent(config.replace(update_precision="bfloat16"), seed=0)
+    batch = random_batch(64)
+    s32, s16 = fp32.update(batch), bf16.update(batch)
+    for net32, net16 in ((fp32.critic, bf16.critic), (fp32.actor, bf16.actor)):
+        for a, b in zip(net32.parameters(), net16.parameters(), strict=True):
+            assert b.grad.dtype == torch.float32
+            assert (
+                torch.nn.functional.cosine_similarity(a.grad.flatten(), b.grad.flatten(), 0) > 0.99
+            )
+    assert not torch.equal(fp32.critic.third.weight.grad, bf16.critic.third.weight.grad)
+    np.testing.assert_allclose(s16.priorities, s32.priorities, rtol=1e-2)
+    first = s16.critic_loss.item()
+    for _ in range(100):
+        last = bf16.update(batch).critic_loss.item()
+    assert last < 0.5 * first
+
+
+def test_bfloat16_warns_where_the_cpu_only_emulates_it(monkeypatch, recwarn):
+    from app.learner import backprop
+
+    monkeypatch.setattr(backprop, "native_bfloat16", lambda: True)
+    DDPGAgent(TINY.replace(update_precision="bfloat16"))
+    assert not recwarn.list
+    monkeypatch.setattr(backprop, "native_bfloat16", lambda: False)
+    with pytest.warns(UserWarning, match="emulated"):
+        DDPGAgent(TINY.replace(update_precision="bfloat16"))
+    DDPGAgent(TINY)  # float32 never warns
+    assert len(recwarn.list) == 0
