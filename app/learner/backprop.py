@@ -12,7 +12,7 @@ the whole update against a plain autograd one):
 - the 500 x 500 dense layers run through oneDNN with the bias and the ReLU fused into the
   product, where this torch build has that kernel (it is what ``torch.compile`` uses on CPU);
   the bare products of the backward pass, whose operands are transposed views, go to MKL,
-  which reads them in place (oneDNN was 10-25% slower on those on the Xeon of
+  which takes transposed operands as they are (oneDNN was slower on those on the Xeon of
   ``docs/benchmarks.md``). Narrow products stay with MKL in float32;
 - with ``precision("bfloat16")`` (``LearnerConfig.update_precision``) the large products
   round their factors to bfloat16 and return float32, which AMX runs about 6x faster.

@@ -327,7 +327,8 @@ def _report(args: argparse.Namespace, seconds: float, rounds: int) -> str:
         "",
         "With `update_precision=bfloat16` (the large products' factors rounded to bfloat16, "
         "float32 everywhere else), against the plain update in float32 and under "
-        "`torch.autocast('cpu', torch.bfloat16)`:",
+        "`torch.autocast('cpu', torch.bfloat16)`; this CPU multiplies bfloat16 in hardware "
+        f"(AMX or AVX512-BF16): {'yes' if backprop.native_bfloat16() else 'no, it emulates it'}:",
         "",
         "| batch | navcoach update, bfloat16 products | speed-up vs plain float32 "
         "| plain DDPG update under autocast | speed-up vs plain float32 "
