@@ -15,7 +15,8 @@ the whole update against a plain autograd one):
   which takes transposed operands as they are (oneDNN was slower on those on the Xeon of
   ``docs/benchmarks.md``). Narrow products stay with MKL in float32;
 - with ``precision("bfloat16")`` (``LearnerConfig.update_precision``) the large products
-  round their factors to bfloat16 and return float32, which AMX runs about 6x faster.
+  round their factors to bfloat16 and return float32, several times faster on a CPU with
+  AMX (``navcoach bench learner`` times the whole update so).
 
 Every pass equals autograd on the modules in float32, and stays within bfloat16's rounding of
 it (``tests/learner/test_backprop.py``).
@@ -63,8 +64,8 @@ def native_bfloat16() -> bool:
 @contextmanager
 def precision(name: str) -> Iterator[None]:
     """Inside, the large products take ``name`` inputs: ``bfloat16`` rounds both factors to
-    bfloat16 and returns the float32 of the result (Sapphire Rapids' AMX and AVX512-BF16 run
-    such a product about 6x faster than float32; other CPUs emulate it, slower). Everything
+    bfloat16 and returns the float32 of the result (CPUs with AMX or AVX512-BF16 run such a
+    product several times faster than float32; others emulate it, slower). Everything
     else, the narrow products, Adam, the targets and the priorities, stays float32."""
     if name not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {name!r}")
