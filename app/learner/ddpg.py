@@ -13,6 +13,8 @@ not from autograd:
   the critic's second layer, one of its two large matrix products, is computed once for the
   stored and the actor's actions. The reported actor loss is -mean Q(s, pi(s)) from that pass.
 - Fused Adam, and one ``_foreach_lerp_`` per network for the soft update.
+- ``update_precision='bfloat16'`` runs the large products of those passes in bfloat16
+  (:func:`app.learner.backprop.precision`); the default is float32.
 
 Optional behaviour cloning (``bc_weight`` > 0, not in the paper): the actor's loss gains
 ``bc_weight * mean|Q(s, a)| * mean over kept demonstration rows of |pi(s) - a|^2``; a row is
