@@ -12,8 +12,10 @@ the whole update against a plain autograd one):
 - the 500 x 500 dense layers run through oneDNN with the bias and the ReLU fused into the
   product, where this torch build has that kernel (it is what ``torch.compile`` uses on CPU);
   the bare products of the backward pass, whose operands are transposed views, go to MKL,
-  which takes transposed operands as they are (oneDNN was slower on those on the Xeon of
-  ``docs/benchmarks.md``). Narrow products stay with MKL in float32;
+  which takes transposed operands as they are. (With every large product in oneDNN,
+  ``navcoach bench learner`` timed the whole update 6-9% slower than with all of them in MKL
+  on the Xeon of ``docs/benchmarks.md``, though 3-5% faster on an AMD EPYC.) Narrow products
+  stay with MKL in float32;
 - with ``precision("bfloat16")`` (``LearnerConfig.update_precision``) the large products
   round their factors to bfloat16 and return float32, several times faster on a CPU with
   AMX (``navcoach bench learner`` times the whole update so).
