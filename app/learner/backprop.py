@@ -1,24 +1,22 @@
-"""Hand-written forward and backward passes of the actor and critic, for :meth:`DDPGAgent.update`.
+"""Hand-written forward and backward passes of the actor and critic: the CPU fast path of the
+update (:func:`app.learner.updates.handwritten_update`).
 
-The modules in :mod:`app.learner.networks` hold the weights and serve inference and export;
-the update runs these passes instead of autograd because (``navcoach bench learner`` measures
-the whole update against a plain autograd one):
+The modules in :mod:`app.learner.networks` hold the weights and serve inference, export and
+the autograd update; these passes are faster on the CPU because (``navcoach bench learner``
+measures the whole update against a plain autograd one):
 - only the gradients the update uses are multiplied out: the actor's step needs dQ/da from
   the critic, not the critic's weight gradients, and the critic's own step needs no
   gradient for the observation;
 - the critic's backward pass first runs with a unit gradient at Q, which gives dQ/da per
   sample (the priority's ``|grad_a Q|^2``) for free, and the loss's per-sample scale is applied
   afterwards;
-- the 500 x 500 dense layers run through oneDNN with the bias and the ReLU fused into the
-  product, where this torch build has that kernel (it is what ``torch.compile`` uses on CPU);
-  the bare products of the backward pass, whose operands are transposed views, go to MKL,
-  which takes transposed operands as they are. (With every large product in oneDNN,
-  ``navcoach bench learner`` timed the whole update 6-9% slower than with all of them in MKL
-  on the Xeon of ``docs/benchmarks.md``, though 3-5% faster on an AMD EPYC.) Narrow products
-  stay with MKL in float32;
 - with ``precision("bfloat16")`` (``LearnerConfig.update_precision``) the large products
   round their factors to bfloat16 and return float32, several times faster on a CPU with
   AMX (``navcoach bench learner`` times the whole update so).
+
+All products go to torch's default CPU kernels (MKL). An earlier version sent the large dense
+layers to oneDNN with the bias and ReLU fused; docs/benchmarks.md measured that no faster
+(47.1 against 48.1 updates/s at batch 256, 26.3 against 25.9 at 512), so it went.
 
 Every pass equals autograd on the modules in float32, and stays within bfloat16's rounding of
 it (``tests/learner/test_backprop.py``).
@@ -37,21 +35,10 @@ from app.learner.config import PRECISIONS
 from app.learner.networks import Actor, Critic
 
 LARGE = 256
-"""A product is large (oneDNN, bfloat16 when asked) when its inner and output widths are at
-least this; the narrow ones (the observation, the action, the outputs) stay with MKL in
-float32."""
+"""A product is large (bfloat16 when asked) when its inner and output widths are at least
+this; the narrow ones (the observation, the action, the outputs) stay float32."""
 
-_FUSED = getattr(torch.ops.mkldnn, "_linear_pointwise", None)
-_onednn = _FUSED is not None and torch.backends.mkldnn.is_available()
 _bfloat16 = False
-
-
-def use_onednn(enabled: bool) -> bool:
-    """Route the large dense layers through oneDNN (the default where available) or MKL;
-    returns the previous setting. ``navcoach bench learner`` times the update both ways."""
-    global _onednn
-    previous, _onednn = _onednn, enabled and _FUSED is not None
-    return previous
 
 
 def native_bfloat16() -> bool:
@@ -82,19 +69,14 @@ def precision(name: str) -> Iterator[None]:
 def _product(
     a: torch.Tensor, b: torch.Tensor, bias: torch.Tensor | None = None, relu: bool = False
 ) -> torch.Tensor:
-    """``relu?(a @ b + bias)``, by the kernel and in the precision set for its size."""
-    if a.shape[1] < LARGE or b.shape[1] < LARGE:
-        y = a @ b if bias is None else torch.addmm(bias, a, b)
-        return y.relu_() if relu else y
-    if _bfloat16:
+    """``relu?(a @ b + bias)``, in the precision set for its size."""
+    low = _bfloat16 and a.shape[1] >= LARGE and b.shape[1] >= LARGE
+    if low:
         a, b = a.bfloat16(), b.bfloat16()
         bias = None if bias is None else bias.bfloat16()
-    if _onednn and bias is not None:
-        y = _FUSED(a, b.t(), bias, "relu" if relu else "none", [], "")
-    else:
-        y = a @ b if bias is None else torch.addmm(bias, a, b)
-        y = y.relu_() if relu else y
-    return y.float() if _bfloat16 else y
+    y = a @ b if bias is None else torch.addmm(bias, a, b)
+    y = y.relu_() if relu else y
+    return y.float() if low else y
 
 
 def dense(x: torch.Tensor, layer: nn.Linear, relu: bool) -> torch.Tensor:

@@ -6,8 +6,8 @@ Each figure is measured beside its baseline in the same run, on the same data:
   ``nn.Sequential`` actor and a critic that concatenates ``[h, a]``, holding the agent's own
   weights; plain Adam, a Python loop for the soft update, actor loss backpropagated through
   the unfrozen critic), and against that same baseline extended with the DDPGfD priority by
-  ``autograd.grad``; to show what oneDNN adds, the navcoach update with its large dense
-  layers sent to MKL (:func:`app.learner.backprop.use_onednn`); and, for
+  ``autograd.grad``; the ``td3fd`` update (fast path and autograd path) against a plain
+  PyTorch TD3 update (CleanRL style, the same class with TD3's switches on); and, for
   ``update_precision='bfloat16'``, the navcoach update in bfloat16 against the plain one in
   float32 and under ``torch.autocast(bfloat16)`` (the straightforward way to the same
   hardware);
@@ -28,12 +28,15 @@ import torch
 
 from app.game.layout import ACT_DIM, OBS_DIM
 from app.learner import backprop
-from app.learner.config import LearnerConfig
-from app.learner.ddpg import DDPGAgent, td_target
+from app.learner.config import LearnerConfig, preset_config
+from app.learner.ddpg import DDPGAgent
 from app.learner.networks import Actor, Critic
 from app.learner.replay import Batch, ReplayBuffer
+from app.learner.updates import target_action, td_target
 
 UPDATE_TARGET = 1.3
+TD3_TARGET = 1.2
+TD3_VARIANTS = ("td3fd", "td3fd_autograd", "plain_td3")
 PER_TARGET = 1_000_000.0
 PER_CAPACITY = 1_000_000
 QUICK_CAPACITY = 100_000
@@ -103,19 +106,25 @@ class PlainCritic(torch.nn.Module):
         return self.q_out(torch.relu(self.third(h))).squeeze(-1)
 
 
-class BaselineDDPG:
-    """The update as most tutorials write it, on the same networks and optimiser settings."""
+class Baseline:
+    """The update as most tutorials write it (CleanRL's ``ddpg_continuous_action.py`` and, with
+    the agent's TD3 switches on, ``td3_continuous_action.py``), on the same networks and
+    optimiser settings: autograd, plain Adam, the actor loss backpropagated through the
+    unfrozen first critic, a Python loop for the soft update."""
 
     def __init__(self, agent: DDPGAgent, with_priorities: bool, autocast: bool = False):
         self.cfg = agent.config
         self.autocast = autocast
         self.actor = PlainActor(agent.actor)
-        self.critic = PlainCritic(agent.critic)
+        self.critics = [PlainCritic(c) for c in agent.critics]
         self.actor_target = PlainActor(agent.actor_target).requires_grad_(False)
-        self.critic_target = PlainCritic(agent.critic_target).requires_grad_(False)
+        self.critic_targets = [PlainCritic(c).requires_grad_(False) for c in agent.critic_targets]
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=self.cfg.critic_lr)
+        self.critic_opt = torch.optim.Adam(
+            [p for c in self.critics for p in c.parameters()], lr=self.cfg.critic_lr
+        )
         self.with_priorities = with_priorities
+        self.updates = 0
 
     def update(self, batch: Batch) -> np.ndarray | None:
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.autocast):
@@ -124,14 +133,17 @@ class BaselineDDPG:
     def _update(self, batch: Batch) -> np.ndarray | None:
         cfg = self.cfg
         with torch.no_grad():
-            next_q = self.critic_target(batch.next_obs, self.actor_target(batch.next_obs))
+            next_pi = target_action(self.actor_target(batch.next_obs), cfg)
+            next_q = torch.min(
+                torch.stack([c(batch.next_obs, next_pi) for c in self.critic_targets]), 0
+            ).values
             target = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
         actions = batch.actions.clone().requires_grad_(self.with_priorities)
-        q = self.critic(batch.obs, actions)
+        qs = [c(batch.obs, actions) for c in self.critics]
         prio = None
         if self.with_priorities:  # the same priority as DDPGAgent, the obvious way
-            (grad_a,) = torch.autograd.grad(q.sum(), actions, retain_graph=True)
-            td = (target - q).detach()
+            (grad_a,) = torch.autograd.grad(qs[0].sum(), actions, retain_graph=True)
+            td = (target - qs[0]).detach()
             prio = (
                 (
                     td.square()
@@ -142,16 +154,23 @@ class BaselineDDPG:
                 .double()
                 .numpy()
             )
-        critic_loss = (batch.weights * (target - q).square()).mean()
+        critic_loss = sum((batch.weights * (target - q).square()).mean() for q in qs)
         self.critic_opt.zero_grad()
         critic_loss.backward()
         self.critic_opt.step()
-        actor_loss = -self.critic(batch.obs, self.actor(batch.obs)).mean()
+        self.updates += 1
+        if (self.updates - 1) % cfg.policy_delay:
+            return prio
+        actor_loss = -self.critics[0](batch.obs, self.actor(batch.obs)).mean()
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.actor_opt.step()
         with torch.no_grad():
-            for net, tgt in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
+            pairs = [
+                (self.actor, self.actor_target),
+                *zip(self.critics, self.critic_targets, strict=False),
+            ]
+            for net, tgt in pairs:
                 for p, tp in zip(net.parameters(), tgt.parameters(), strict=True):
                     tp.data.copy_(cfg.tau * p.data + (1 - cfg.tau) * tp.data)
         return prio
@@ -204,36 +223,43 @@ def _best_rates(
 
 def bench_updates(
     batch_size: int, seconds: float, rounds: int, hidden: int = 500
-) -> dict[str, float]:
+) -> dict[str, Rate]:
+    """Each variant on the same batch; every call of a TD3 variant is two updates (one full
+    cycle of ``policy_delay`` 2), so its rate counts updates, not calls."""
     config = LearnerConfig(hidden=hidden, batch_size=batch_size)
+    td3_config = preset_config("td3fd", hidden=hidden, batch_size=batch_size)
     agent = DDPGAgent(config, seed=0)
+    td3 = DDPGAgent(td3_config, seed=0)
+    td3_autograd = DDPGAgent(td3_config.replace(fast_path=False), seed=0)
+    bf16_agent = DDPGAgent(config.replace(update_precision="bfloat16"), seed=0)
+    # same seed, same starting weights in every variant
     batch = _random_batch(batch_size, np.random.default_rng(0))
-    plain = BaselineDDPG(agent, with_priorities=False)
-    with_prio = BaselineDDPG(agent, with_priorities=True)
-    autocast = BaselineDDPG(agent, with_priorities=False, autocast=True)
-    mkl_agent = copy.deepcopy(agent)
-    bf16_agent = copy.deepcopy(agent)
-    bf16_agent.config = config.replace(update_precision="bfloat16")
+    plain = Baseline(agent, with_priorities=False)
+    with_prio = Baseline(agent, with_priorities=True)
+    autocast = Baseline(agent, with_priorities=False, autocast=True)
+    plain_td3 = Baseline(td3, with_priorities=False)
 
-    def mkl_only() -> None:
-        previous = backprop.use_onednn(False)
-        try:
-            mkl_agent.update(batch)
-        finally:
-            backprop.use_onednn(previous)
+    def twice(update: Callable[[Batch], object]) -> Callable[[], None]:
+        return lambda: (update(batch), update(batch))
 
-    return _best_rates(
+    rates = _best_rates(
         {
             "navcoach": lambda: agent.update(batch),
-            "navcoach_mkl": mkl_only,
             "navcoach_bf16": lambda: bf16_agent.update(batch),
             "plain": lambda: plain.update(batch),
             "plain_prio": lambda: with_prio.update(batch),
             "plain_autocast": lambda: autocast.update(batch),
+            "td3fd": twice(td3.update),
+            "td3fd_autograd": twice(td3_autograd.update),
+            "plain_td3": twice(plain_td3.update),
         },
         seconds,
         rounds,
     )
+    return {
+        name: Rate(2 * r.cpu, 2 * r.wall) if name in TD3_VARIANTS else r
+        for name, r in rates.items()
+    }
 
 
 def _filled_buffer(capacity: int, seed: int = 0) -> ReplayBuffer:
@@ -311,8 +337,8 @@ def _report(args: argparse.Namespace, seconds: float, rounds: int) -> str:
         "",
         "| batch | navcoach update (incl. priorities) | plain DDPG update | speed-up "
         f"| target >= {UPDATE_TARGET}x vs plain | plain + priorities by autograd.grad "
-        "| speed-up | navcoach, large dense layers by MKL instead of oneDNN | speed-up |",
-        "|---:|---:|---:|---:|---|---:|---:|---:|---:|",
+        "| speed-up |",
+        "|---:|---:|---:|---:|---|---:|---:|",
     ]
     results = {bs: bench_updates(bs, seconds, rounds) for bs in args.learner_batches}
     for bs, r in results.items():
@@ -320,8 +346,25 @@ def _report(args: argparse.Namespace, seconds: float, rounds: int) -> str:
         lines.append(
             f"| {bs} | {_cell(r, 'navcoach')} | {_cell(r, 'plain')} "
             f"| {_ratio(r, 'navcoach', 'plain')} | {met} | {_cell(r, 'plain_prio')} "
-            f"| {_ratio(r, 'navcoach', 'plain_prio')} | {_cell(r, 'navcoach_mkl')} "
-            f"| {_ratio(r, 'navcoach_mkl', 'plain')} |"
+            f"| {_ratio(r, 'navcoach', 'plain_prio')} |"
+        )
+    lines += [
+        "",
+        "TD3 (twin critics, target smoothing, actor and targets every second step; "
+        "updates per second over whole two-step cycles): the `td3fd` update on the fast path "
+        "and on the autograd path (both with priorities), against a plain PyTorch TD3 update "
+        "(CleanRL's td3_continuous_action.py, no priorities):",
+        "",
+        "| batch | td3fd, fast path | td3fd, autograd path | plain TD3 | fast vs plain "
+        f"| target >= {TD3_TARGET}x | autograd vs plain |",
+        "|---:|---:|---:|---:|---:|---|---:|",
+    ]
+    for bs, r in results.items():
+        met = "met" if r["td3fd"].cpu / r["plain_td3"].cpu >= TD3_TARGET else "NOT met"
+        lines.append(
+            f"| {bs} | {_cell(r, 'td3fd')} | {_cell(r, 'td3fd_autograd')} "
+            f"| {_cell(r, 'plain_td3')} | {_ratio(r, 'td3fd', 'plain_td3')} | {met} "
+            f"| {_ratio(r, 'td3fd_autograd', 'plain_td3')} |"
         )
     lines += [
         "",

@@ -1,9 +1,10 @@
-"""Every number the learner uses, in one dataclass, and the two presets of the paper.
+"""Every number the learner uses, in one dataclass, and the presets: the paper's two and TD3's.
 
 Defaults are the released code's (REFERENCE.md section 2) where it had one: gamma 0.90,
 tau 0.01, batch 512, buffer 1e6, one gradient step every 5 environment steps, PER alpha 0.3,
 lambda 0.2, eps 0.2, eps_D 0.4. A preset is a named set of overrides and nothing else, so
-``ddpg`` and ``ddpgfd`` run exactly the same code.
+every preset runs exactly the same code: as in stable-baselines3, DDPG is TD3 with TD3's three
+switches (``twin_critics``, ``target_noise``, ``policy_delay``) off.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ class LearnerConfigError(ValueError):
 
 NOISE_KINDS = ("gaussian", "ou")
 PRECISIONS = ("float32", "bfloat16")
+DEVICES = ("auto", "cpu", "cuda")
 
 
 @dataclass(frozen=True)
@@ -50,10 +52,33 @@ class LearnerConfig:
     'bfloat16' (both factors rounded to bfloat16, the product accumulated and returned in
     float32; Adam, the targets and the priorities stay float32). bfloat16 is several times
     faster on CPUs with AMX or AVX512-BF16 and slower on others (``navcoach bench learner``)."""
+    device: str = "auto"
+    """Torch device of the networks and the update: 'cpu', 'cuda', or 'auto' (CUDA where this
+    machine has it, else the CPU). 'cuda' on a machine without CUDA is refused at start."""
+    fast_path: bool = True
+    """On the CPU, run the update through the hand-written passes of
+    :mod:`app.learner.backprop` (faster: ``navcoach bench learner``) instead of autograd.
+    Every other device, and ``False``, takes the autograd path; both compute the same step
+    (``tests/learner/test_update_paths.py``)."""
     torch_threads: int = 1
     """Intra-op threads for torch; 0 leaves torch's default. One, because the learner shares
     the cores with its own simulation and the server: on a busy 2-core machine two threads
     made an update up to 7x slower (waiting on each other), not faster."""
+
+    # TD3's three changes (Fujimoto et al. 2018), each a switch; all off is DDPG
+    twin_critics: bool = False
+    """Clipped double-Q: two critics, and the TD target takes the smaller of their target
+    values, which counters the critic's overestimation that the actor otherwise exploits. The
+    actor and the priorities follow the first critic."""
+    target_noise: float = 0.0
+    """Target policy smoothing: Gaussian noise of this scale on the target action (in units of
+    half each action's range, TD3's "max action"; TD3's default 0.2), so that the target does
+    not follow a narrow peak of Q. 0 is off."""
+    target_noise_clip: float = 0.5
+    """Bound of that noise, in the same units (TD3's default 0.5)."""
+    policy_delay: int = 1
+    """Critic steps per actor step; the target networks move with the actor (TD3: 2), so the
+    actor follows a critic that has settled a little. 1 is DDPG."""
 
     # replay
     buffer_size: int = 1_000_000
@@ -146,6 +171,8 @@ class LearnerConfig:
             "reward_window",
             "checkpoint_every",
             "noise_decay_steps",
+            "policy_delay",
+            "target_noise_clip",
         )
         for name in positive:
             if getattr(self, name) <= 0:
@@ -166,6 +193,7 @@ class LearnerConfig:
             "eval_every",
             "eval_missions",
             "ou_theta",
+            "target_noise",
         )
         for name in non_negative:
             if getattr(self, name) < 0:
@@ -191,6 +219,10 @@ class LearnerConfig:
                 f"learner config field 'update_precision' must be one of {PRECISIONS}, "
                 f"got {self.update_precision!r}"
             )
+        if self.device not in DEVICES:
+            raise LearnerConfigError(
+                f"learner config field 'device' must be one of {DEVICES}, got {self.device!r}"
+            )
         if self.batch_size > self.buffer_size:
             raise LearnerConfigError(
                 f"learner config field 'batch_size' ({self.batch_size}) exceeds "
@@ -204,7 +236,10 @@ class LearnerConfig:
     def from_dict(cls, values: dict[str, Any]) -> LearnerConfig:
         unknown = sorted(set(values) - set(_field_types()))
         if unknown:
-            raise LearnerConfigError(f"unknown learner config field(s): {', '.join(unknown)}")
+            raise LearnerConfigError(
+                f"unknown learner config field(s): {', '.join(unknown)}; the fields are "
+                f"{', '.join(sorted(_field_types()))}"
+            )
         return cls(**values)
 
     def replace(self, **changes: Any) -> LearnerConfig:
@@ -223,6 +258,9 @@ class Preset:
     overrides: dict[str, Any] = field(default_factory=dict)
 
 
+TD3_SWITCHES = {"twin_critics": True, "target_noise": 0.2, "policy_delay": 2}
+"""TD3's authors' defaults (REFERENCE.md section 5); ``target_noise_clip`` keeps its 0.5."""
+
 PRESETS: dict[str, Preset] = {
     "ddpg": Preset(
         "ddpg",
@@ -233,6 +271,17 @@ PRESETS: dict[str, Preset] = {
         "ddpgfd",
         "the paper's method: prioritized replay plus permanent human/scripted demonstrations",
         {},
+    ),
+    "td3": Preset(
+        "td3",
+        "TD3 (clipped double-Q, target policy smoothing, delayed actor updates), self-play only, "
+        "uniform replay: ddpg with TD3's three switches on",
+        {"per_alpha": 0.0, "use_demos": False, **TD3_SWITCHES},
+    ),
+    "td3fd": Preset(
+        "td3fd",
+        "TD3 with the paper's demonstrations and prioritized replay exactly as ddpgfd",
+        dict(TD3_SWITCHES),
     ),
 }
 

@@ -35,11 +35,12 @@ from app.game.env import NavEnv
 from app.game.layout import LAYOUT_VERSION
 from app.learner import checkpoint as ckpt
 from app.learner.config import LearnerConfig, LearnerConfigError
-from app.learner.ddpg import DDPGAgent, UpdateStats
+from app.learner.ddpg import DDPGAgent
 from app.learner.evaluate import evaluate
 from app.learner.noise import ExplorationNoise
 from app.learner.policy import model_card
 from app.learner.replay import ReplayBuffer
+from app.learner.updates import UpdateStats
 
 DEMO_SOURCES = ("human", "scripted")
 AGENT_SOURCE = "agent"
@@ -61,23 +62,32 @@ class _Episode:
 
 @dataclass
 class _Window:
-    """Sums since the last metrics row; tensors are summed without a sync per update."""
+    """Sums since the last metrics row. An update's metrics are 0-d tensors, NaN where the
+    update had no value (no demonstration in its batch, no actor step); they are summed with
+    a count of the defined ones, without a sync per update."""
 
     started: float
     steps: int = 0
     updates: int = 0
-    critic_loss: torch.Tensor = field(default_factory=lambda: torch.zeros(()))
-    actor_loss: torch.Tensor = field(default_factory=lambda: torch.zeros(()))
-    q_mean: torch.Tensor = field(default_factory=lambda: torch.zeros(()))
-    demo_fraction: torch.Tensor = field(default_factory=lambda: torch.zeros(()))
+    sums: dict[str, torch.Tensor] = field(default_factory=dict)
+    counts: dict[str, torch.Tensor] = field(default_factory=dict)
     returns: list[float] = field(default_factory=list)
 
     def add(self, stats: UpdateStats) -> None:
         self.updates += 1
-        self.critic_loss += stats.critic_loss
-        self.actor_loss += stats.actor_loss
-        self.q_mean += stats.q_mean
-        self.demo_fraction += stats.demo_fraction
+        for name, value in stats.metrics.items():
+            defined = torch.isfinite(value)
+            self.sums[name] = self.sums.get(name, 0) + torch.where(defined, value, 0.0)
+            self.counts[name] = self.counts.get(name, 0) + defined
+
+    def means(self) -> dict[str, float]:
+        """Each metric's mean over the updates that defined it (absent when none did)."""
+        out = {}
+        for name, total in self.sums.items():
+            count = int(self.counts[name])
+            if count:
+                out[name] = float(total) / count
+        return out
 
 
 class Trainer:
@@ -156,9 +166,9 @@ class Trainer:
             how = "fresh networks" if self.env_steps else "fresh start"
         else:
             state = ckpt.load_state(latest)
-            changed = sorted(
-                k for k, v in self.config.to_dict().items() if state["config"].get(k) != v
-            )
+            # a field the checkpoint predates ran at its default
+            stored = {**LearnerConfig().to_dict(), **state["config"]}
+            changed = sorted(k for k, v in self.config.to_dict().items() if stored.get(k) != v)
             if changed:
                 raise LearnerConfigError(
                     f"run {self.run_id} was trained with other values of {', '.join(changed)}; "
@@ -322,14 +332,7 @@ class Trainer:
         }
         if self.rewards:
             values["reward_mean"] = float(np.mean(self.rewards))
-        if window.updates:
-            n = window.updates
-            values.update(
-                critic_loss=window.critic_loss.item() / n,
-                actor_loss=window.actor_loss.item() / n,
-                q_mean=window.q_mean.item() / n,
-                demo_fraction=window.demo_fraction.item() / n,
-            )
+        values.update(window.means())
         if window.returns:
             values["episode_return"] = float(np.mean(window.returns))
         values = {k: v for k, v in values.items() if np.isfinite(v)}

@@ -1,6 +1,6 @@
 """The update's hand-written passes against autograd on the same modules, at the real width
-(500, where the large dense layers take the oneDNN path, and again with it switched off) and
-at a small one (MKL only); and in bfloat16, close to autograd but not equal to it."""
+(500, where the large products can take bfloat16) and at a small one; and in bfloat16, close
+to autograd but not equal to it."""
 
 from __future__ import annotations
 
@@ -17,11 +17,9 @@ def close(got: torch.Tensor, expected: torch.Tensor) -> None:
     np.testing.assert_allclose(got.numpy(), expected.detach().numpy(), rtol=1e-4, atol=1e-5 * scale)
 
 
-@pytest.fixture(params=[(500, True), (500, False), (24, True)], ids=["500", "500-mkl", "24"])
+@pytest.fixture(params=[500, 24])
 def hidden(request):
-    previous = backprop.use_onednn(request.param[1])
-    yield request.param[0]
-    backprop.use_onednn(previous)
+    return request.param
 
 
 def inputs(n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -73,55 +71,42 @@ def test_actor_passes_equal_autograd(hidden):
         close(param.grad, want)
 
 
-def test_the_large_products_take_the_fused_path_where_this_build_has_it():
-    """If this fails after a torch upgrade, the update silently lost its fastest kernel."""
-    assert torch.backends.mkldnn.is_available()
-    assert backprop._FUSED is not None and backprop._onednn
-
-
 def relative_error(got: torch.Tensor, expected: torch.Tensor) -> float:
     return float((got - expected).norm() / expected.norm())
 
 
-@pytest.mark.parametrize("onednn", [True, False], ids=["onednn", "mkl"])
-def test_bfloat16_products_stay_within_a_percent_of_float32(onednn):
+def test_bfloat16_products_stay_within_a_percent_of_float32():
     """bfloat16 rounds each factor to 8 bits of mantissa (relative 2^-9) and sums in float32:
     values move by about 0.3%. Gradients move more by the norm, up to about 7% here, because
     a unit whose ReLU input lies within rounding of 0 (about 0.1% of them) flips between
     passing its whole gradient and none; that turns a gradient by a few degrees at most. The
     lower bound fails if the products silently stay float32."""
-    previous = backprop.use_onednn(onednn)
-    try:
-        torch.manual_seed(0)
-        critic, actor = Critic(500), Actor(500)
-        obs, action = inputs(256, seed=4)
-        g, grad_action = torch.randn(256), torch.randn(256, 2)
-        a = action.clone().requires_grad_(True)
-        q = critic(obs, a)
-        (grad_a,) = torch.autograd.grad(q.sum(), a, retain_graph=True)
-        expected = torch.autograd.grad((q * g).sum(), list(critic.parameters()))
-        pi = actor(obs)
-        expected_actor = torch.autograd.grad((pi * grad_action).sum(), list(actor.parameters()))
-        with torch.no_grad(), backprop.precision("bfloat16"):
-            p = backprop.critic_forward(critic, obs, action)
-            unit = backprop.critic_unit_backward(critic, p)
-            backprop.critic_backward(critic, p, unit, g)
-            ap = backprop.actor_forward(actor, obs)
-            backprop.actor_backward(actor, ap, grad_action)
-        for got, want in [(p.q, q), (ap.action, pi)]:
-            assert relative_error(got, want.detach()) < 1e-2
-        grads = [(unit.action, grad_a)]
-        grads += [(w.grad, want) for w, want in zip(critic.parameters(), expected, strict=True)]
-        grads += [
-            (w.grad, want) for w, want in zip(actor.parameters(), expected_actor, strict=True)
-        ]
-        for got, want in grads:
-            assert relative_error(got, want) < 0.15
-            assert torch.nn.functional.cosine_similarity(got.flatten(), want.flatten(), 0) > 0.99
-        assert relative_error(critic.third.weight.grad, expected[3]) > 1e-5
-        assert all(w.grad.dtype == torch.float32 for w in critic.parameters())
-    finally:
-        backprop.use_onednn(previous)
+    torch.manual_seed(0)
+    critic, actor = Critic(500), Actor(500)
+    obs, action = inputs(256, seed=4)
+    g, grad_action = torch.randn(256), torch.randn(256, 2)
+    a = action.clone().requires_grad_(True)
+    q = critic(obs, a)
+    (grad_a,) = torch.autograd.grad(q.sum(), a, retain_graph=True)
+    expected = torch.autograd.grad((q * g).sum(), list(critic.parameters()))
+    pi = actor(obs)
+    expected_actor = torch.autograd.grad((pi * grad_action).sum(), list(actor.parameters()))
+    with torch.no_grad(), backprop.precision("bfloat16"):
+        p = backprop.critic_forward(critic, obs, action)
+        unit = backprop.critic_unit_backward(critic, p)
+        backprop.critic_backward(critic, p, unit, g)
+        ap = backprop.actor_forward(actor, obs)
+        backprop.actor_backward(actor, ap, grad_action)
+    for got, want in [(p.q, q), (ap.action, pi)]:
+        assert relative_error(got, want.detach()) < 1e-2
+    grads = [(unit.action, grad_a)]
+    grads += [(w.grad, want) for w, want in zip(critic.parameters(), expected, strict=True)]
+    grads += [(w.grad, want) for w, want in zip(actor.parameters(), expected_actor, strict=True)]
+    for got, want in grads:
+        assert relative_error(got, want) < 0.15
+        assert torch.nn.functional.cosine_similarity(got.flatten(), want.flatten(), 0) > 0.99
+    assert relative_error(critic.third.weight.grad, expected[3]) > 1e-5
+    assert all(w.grad.dtype == torch.float32 for w in critic.parameters())
 
 
 def test_precision_is_scoped_and_checked():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+import pytest
 import torch
 
 from app.learner import bench
@@ -26,29 +27,31 @@ def test_plain_networks_compute_what_the_agent_networks_do():
     )
 
 
-def test_update_bench_and_baseline_agree_on_the_priorities():
-    agent = bench.DDPGAgent(bench.LearnerConfig(hidden=16, batch_size=8), seed=0)
-    baseline = bench.BaselineDDPG(agent, with_priorities=True)
+@pytest.mark.parametrize("preset", ["ddpgfd", "td3fd"])
+def test_update_bench_and_baseline_agree_on_the_priorities(preset):
+    agent = bench.DDPGAgent(bench.preset_config(preset, hidden=16, batch_size=8), seed=0)
+    baseline = bench.Baseline(agent, with_priorities=True)
     batch = bench._random_batch(8, np.random.default_rng(0))
-    np.testing.assert_allclose(baseline.update(batch), agent.update(batch).priorities, rtol=1e-5)
+    torch.manual_seed(1)  # the same target smoothing noise in both
+    want = baseline.update(batch)
+    torch.manual_seed(1)
+    np.testing.assert_allclose(want, agent.update(batch).priorities, rtol=1e-5)
+    assert len(baseline.critics) == len(agent.critics)
+
+
+def test_update_bench_times_every_variant():
     r = bench.bench_updates(16, 0.3, 1, hidden=16)
     assert set(r) == {
         "navcoach",
-        "navcoach_mkl",
         "navcoach_bf16",
         "plain",
         "plain_prio",
         "plain_autocast",
+        "td3fd",
+        "td3fd_autograd",
+        "plain_td3",
     }
-
-
-def test_the_mkl_only_variant_restores_the_fused_path():
-    before = bench.backprop.use_onednn(True)
-    try:
-        bench.bench_updates(8, 0.2, 1, hidden=300)  # wide enough for the large-product path
-        assert bench.backprop._onednn
-    finally:
-        bench.backprop.use_onednn(before)
+    assert all(rate.cpu > 0 for rate in r.values())
 
 
 def test_report_has_a_table_with_targets(monkeypatch):
@@ -57,9 +60,12 @@ def test_report_has_a_table_with_targets(monkeypatch):
         bench,
         "bench_updates",
         lambda bs, s, r: {
-            **dict.fromkeys(("navcoach", "navcoach_mkl", "plain", "plain_prio"), bench.Rate(10, 9)),
+            **dict.fromkeys(("navcoach", "plain", "plain_prio"), bench.Rate(10, 9)),
             "navcoach_bf16": bench.Rate(30.0, 29.0),
             "plain_autocast": bench.Rate(20.0, 19.0),
+            "td3fd": bench.Rate(13.0, 12.0),
+            "td3fd_autograd": bench.Rate(9.0, 8.0),
+            "plain_td3": bench.Rate(10.0, 9.0),
         },
     )
     args = argparse.Namespace(
@@ -68,4 +74,5 @@ def test_report_has_a_table_with_targets(monkeypatch):
     text = bench.run_bench(args)
     assert "| 32 | 10.0 (9.0) | 10.0 (9.0) | 1.00x | NOT met |" in text
     assert "| 32 | 30.0 (29.0) | 3.00x | 20.0 (19.0) | 2.00x | 1.50x |" in text
+    assert "| 32 | 13.0 (12.0) | 9.0 (8.0) | 10.0 (9.0) | 1.30x | met | 0.90x |" in text
     assert "released code" in text

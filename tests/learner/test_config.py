@@ -29,8 +29,18 @@ def test_presets_differ_only_in_configuration():
     diff = {k for k, v in ddpg.to_dict().items() if ddpgfd.to_dict()[k] != v}
     assert diff == {"per_alpha", "use_demos"}
     assert ddpg.per_alpha == 0.0 and not ddpg.use_demos
-    assert set(PRESETS) == {"ddpg", "ddpgfd"}
+    assert set(PRESETS) == {"ddpg", "ddpgfd", "td3", "td3fd"}
     assert preset_config("ddpgfd", hidden=32).hidden == 32
+
+
+def test_td3_presets_are_ddpg_and_ddpgfd_with_the_three_switches_on():
+    """The paper's two methods keep every switch off; TD3's differ from them in TD3's three."""
+    switches = {"twin_critics", "target_noise", "policy_delay"}
+    for paper, td3 in (("ddpg", "td3"), ("ddpgfd", "td3fd")):
+        a, b = preset_config(paper).to_dict(), preset_config(td3).to_dict()
+        assert {k for k in a if a[k] != b[k]} == switches
+        assert (a["twin_critics"], a["target_noise"], a["policy_delay"]) == (False, 0.0, 1)
+        assert (b["twin_critics"], b["target_noise"], b["policy_delay"]) == (True, 0.2, 2)
 
 
 def test_round_trip_and_validation_name_the_field():
@@ -44,12 +54,18 @@ def test_round_trip_and_validation_name_the_field():
         LearnerConfig(noise="uniform")
     with pytest.raises(LearnerConfigError, match="'update_precision' must be one of"):
         LearnerConfig(update_precision="float16")
-    with pytest.raises(LearnerConfigError, match="unknown learner config field"):
+    with pytest.raises(LearnerConfigError, match="unknown learner config field.*twin_critics"):
         LearnerConfig.from_dict({"lr": 1})
+    with pytest.raises(LearnerConfigError, match="'policy_delay' must be > 0"):
+        LearnerConfig(policy_delay=0)
+    with pytest.raises(LearnerConfigError, match="'target_noise' must be >= 0"):
+        LearnerConfig(target_noise=-0.1)
+    with pytest.raises(LearnerConfigError, match="'device' must be one of"):
+        LearnerConfig(device="tpu")
     with pytest.raises(LearnerConfigError, match="'batch_size' must be int"):
         LearnerConfig(batch_size=2.5)
     with pytest.raises(LearnerConfigError, match="unknown preset"):
-        preset_config("td3")
+        preset_config("td4")
     for field in ("actor_lr", "noise_sigma", "reward_scale"):  # NaN passes every "> 0" check
         for bad in (float("nan"), float("inf")):
             with pytest.raises(LearnerConfigError, match=f"'{field}' must be a finite number"):

@@ -7,9 +7,10 @@ import pytest
 import torch
 
 from app.learner.config import LearnerConfig
-from app.learner.ddpg import DDPGAgent, priorities, soft_update, td_target
+from app.learner.ddpg import DDPGAgent
 from app.learner.networks import Actor, Critic
 from app.learner.replay import Batch, ReplayBuffer
+from app.learner.updates import priorities, soft_update, td_target
 
 TINY = LearnerConfig(hidden=32, batch_size=16, learning_starts=16)
 
@@ -74,9 +75,11 @@ def test_update_uses_the_targets_and_weights():
         q = agent.critic(batch.obs, batch.actions)
     stats = agent.update(batch)
     expected = (batch.weights * (y - q) ** 2).mean()
-    assert stats.critic_loss.item() == pytest.approx(expected.item(), rel=1e-5)
-    assert stats.q_mean.item() == pytest.approx(q.mean().item(), rel=1e-5)
-    assert stats.demo_fraction.item() == pytest.approx(batch.is_demo.float().mean().item())
+    assert stats.metrics["critic_loss"].item() == pytest.approx(expected.item(), rel=1e-5)
+    assert stats.metrics["q_mean"].item() == pytest.approx(q.mean().item(), rel=1e-5)
+    assert stats.metrics["demo_fraction"].item() == pytest.approx(
+        batch.is_demo.float().mean().item()
+    )
 
 
 def test_reward_scale_multiplies_the_rewards_in_the_target():
@@ -87,7 +90,7 @@ def test_reward_scale_multiplies_the_rewards_in_the_target():
         q = agent.critic(batch.obs, batch.actions)
     stats = agent.update(batch)
     expected = (batch.weights * (2.5 * batch.rewards - q) ** 2).mean()
-    assert stats.critic_loss.item() == pytest.approx(expected.item(), rel=1e-5)
+    assert stats.metrics["critic_loss"].item() == pytest.approx(expected.item(), rel=1e-5)
 
 
 def test_priority_terms_and_grad_a_from_the_shared_backward_pass():
@@ -140,7 +143,7 @@ def test_update_moves_targets_by_tau_and_learns_a_fixed_batch():
     agent = DDPGAgent(TINY.replace(tau=0.5, critic_lr=1e-3), seed=0)
     before = [p.clone() for p in agent.critic_target.parameters()]
     batch = random_batch()
-    first = agent.update(batch).critic_loss.item()
+    first = agent.update(batch).metrics["critic_loss"].item()
     for b, p, t in zip(
         before, agent.critic.parameters(), agent.critic_target.parameters(), strict=True
     ):
@@ -148,7 +151,7 @@ def test_update_moves_targets_by_tau_and_learns_a_fixed_batch():
             t.detach().numpy(), (0.5 * b + 0.5 * p).detach().numpy(), rtol=1e-5, atol=1e-6
         )
     for _ in range(150):
-        last = agent.update(batch).critic_loss.item()
+        last = agent.update(batch).metrics["critic_loss"].item()
     assert last < first
     assert not any(p.requires_grad for p in agent.critic_target.parameters())
     assert all(p.requires_grad for p in agent.critic.parameters())
@@ -240,7 +243,7 @@ def test_behaviour_cloning_step_equals_the_autograd_loss_step(q_filter):
 
 
 def test_behaviour_cloning_without_kept_rows_adds_nothing():
-    from app.learner.ddpg import bc_gradient
+    from app.learner.updates import bc_gradient
 
     batch = random_batch()._replace(is_demo=torch.zeros(16, dtype=torch.bool))
     pi = torch.rand(16, 2)
@@ -266,9 +269,9 @@ def test_bfloat16_update_follows_the_float32_one():
             )
     assert not torch.equal(fp32.critic.third.weight.grad, bf16.critic.third.weight.grad)
     np.testing.assert_allclose(s16.priorities, s32.priorities, rtol=1e-2)
-    first = s16.critic_loss.item()
+    first = s16.metrics["critic_loss"].item()
     for _ in range(100):
-        last = bf16.update(batch).critic_loss.item()
+        last = bf16.update(batch).metrics["critic_loss"].item()
     assert last < 0.5 * first
 
 

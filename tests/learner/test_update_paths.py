@@ -1,0 +1,159 @@
+"""The CPU fast path (hand-written passes) against the autograd update, preset by preset, and
+TD3's three switches one by one; the device setting's refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from app.learner.config import PRESETS, LearnerConfigError, preset_config
+from app.learner.ddpg import DDPGAgent
+from app.learner.updates import target_action, td_target
+from tests.learner.test_ddpg import random_batch
+
+SMALL = dict(hidden=32, batch_size=16, learning_starts=16, actor_lr=1e-2, critic_lr=1e-2)
+
+
+def twins(config) -> tuple[DDPGAgent, DDPGAgent]:
+    fast = DDPGAgent(config, seed=0)
+    slow = DDPGAgent(config.replace(fast_path=False), seed=0)
+    slow.load_state_dict(fast.state_dict())
+    assert fast.fast_path and not slow.fast_path
+    return fast, slow
+
+
+def assert_same_networks(a: DDPGAgent, b: DDPGAgent) -> None:
+    nets_a = [a.actor, a.actor_target, *a.critics, *a.critic_targets]
+    nets_b = [b.actor, b.actor_target, *b.critics, *b.critic_targets]
+    for net_a, net_b in zip(nets_a, nets_b, strict=True):
+        for p, q in zip(net_a.parameters(), net_b.parameters(), strict=True):
+            np.testing.assert_allclose(p.detach().numpy(), q.detach().numpy(), rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+@pytest.mark.parametrize("bc_weight", [0.0, 0.4], ids=["", "bc"])
+def test_fast_path_equals_autograd_for_every_preset(preset, bc_weight):
+    """Three steps (an actor step, a critic-only step under policy_delay 2, an actor step):
+    same weights, priorities and metrics by both paths, with the same smoothing noise."""
+    fast, slow = twins(preset_config(preset, **SMALL, bc_weight=bc_weight))
+    for i in range(3):
+        batch = random_batch(seed=10 + i)
+        torch.manual_seed(100 + i)
+        got = fast.update(batch)
+        torch.manual_seed(100 + i)
+        want = slow.update(batch)
+        np.testing.assert_allclose(got.priorities, want.priorities, rtol=1e-4, atol=1e-6)
+        assert got.metrics.keys() == want.metrics.keys()
+        for name in got.metrics:
+            np.testing.assert_allclose(
+                got.metrics[name].item(), want.metrics[name].item(), rtol=1e-4, atol=1e-6,
+                err_msg=name,
+            )  # fmt: skip
+        assert_same_networks(fast, slow)
+    assert fast.updates == slow.updates == 3
+
+
+def test_clipped_double_q_takes_the_smaller_target():
+    cfg = preset_config("td3", **SMALL, target_noise=0.0, gamma=0.9)
+    agent = DDPGAgent(cfg, seed=0)
+    assert len(agent.critics) == 2
+    assert not torch.equal(agent.critics[0].q_out.weight, agent.critics[1].q_out.weight)
+    batch = random_batch()
+    with torch.no_grad():
+        a2 = agent.actor_target(batch.next_obs)
+        q1, q2 = (t(batch.next_obs, a2) for t in agent.critic_targets)
+        y = td_target(batch.rewards, torch.minimum(q1, q2), batch.terminated, 0.9)
+        q = agent.critic(batch.obs, batch.actions)
+    stats = agent.update(batch)
+    expected = (batch.weights * (y - q) ** 2).mean()
+    assert stats.metrics["critic_loss"].item() == pytest.approx(expected.item(), rel=1e-5)
+
+
+def test_target_smoothing_stays_in_the_box_and_within_the_clip():
+    cfg = preset_config("td3", target_noise=5.0, target_noise_clip=0.5)
+    pi = torch.tensor([[0.5, 0.0]]).repeat(2000, 1)
+    smoothed = target_action(pi, cfg)
+    moved = smoothed - pi
+    assert moved.abs().max(0).values.tolist() == pytest.approx([0.25, 0.5])  # clip * half range
+    assert torch.all((smoothed[:, 0] >= 0) & (smoothed[:, 0] <= 1))
+    edge = target_action(torch.tensor([[1.0, -1.0]]).repeat(500, 1), cfg)
+    assert torch.all(edge[:, 0] <= 1) and torch.all(edge[:, 1] >= -1)
+    assert torch.equal(target_action(pi, cfg.replace(target_noise=0.0)), pi)
+
+
+def test_delayed_actor_moves_only_every_second_step_with_the_targets():
+    agent = DDPGAgent(preset_config("td3fd", **SMALL), seed=0)
+
+    def snapshot(net):
+        return [p.detach().clone() for p in net.parameters()]
+
+    first = agent.update(random_batch(seed=1))
+    assert np.isfinite(first.metrics["actor_loss"].item())
+    actor, actor_t, critic_t = (
+        snapshot(agent.actor),
+        snapshot(agent.actor_target),
+        snapshot(agent.critic_target),
+    )
+    critic = snapshot(agent.critic)
+    second = agent.update(random_batch(seed=2))
+    assert np.isnan(second.metrics["actor_loss"].item())  # no actor step, so no actor loss
+    for before, net in ((actor, agent.actor), (actor_t, agent.actor_target)):
+        assert all(torch.equal(a, b) for a, b in zip(before, net.parameters(), strict=True))
+    assert all(
+        torch.equal(a, b) for a, b in zip(critic_t, agent.critic_target.parameters(), strict=False)
+    )
+    assert not all(
+        torch.equal(a, b) for a, b in zip(critic, agent.critic.parameters(), strict=False)
+    )
+    agent.update(random_batch(seed=3))
+    assert not all(torch.equal(a, b) for a, b in zip(actor, agent.actor.parameters(), strict=False))
+
+
+def test_collapse_metrics_split_demonstrations_from_agent_rows():
+    agent = DDPGAgent(preset_config("ddpgfd", **SMALL), seed=0)
+    batch = random_batch(demo_every=2)
+    with torch.no_grad():
+        q = agent.critic(batch.obs, batch.actions)
+        q_pi = agent.critic(batch.obs, agent.actor(batch.obs))
+    m = agent.update(batch).metrics
+    demo = batch.is_demo
+    assert m["q_demo"].item() == pytest.approx(q[demo].mean().item(), rel=1e-5)
+    assert m["q_pi_demo"].item() == pytest.approx(q_pi[demo].mean().item(), rel=1e-5)
+    loss = m["critic_loss"].item()
+    halves = (m["critic_loss_demo"].item() + m["critic_loss_agent"].item()) / 2
+    assert loss == pytest.approx(halves, rel=1e-5)  # half the rows are demonstrations
+    assert 0.0 <= m["actor_saturation"].item() <= 1.0
+    no_demo = agent.update(batch._replace(is_demo=torch.zeros(16, dtype=torch.bool))).metrics
+    assert np.isnan(no_demo["q_demo"].item()) and np.isnan(no_demo["critic_loss_demo"].item())
+
+
+def test_old_single_critic_state_loads_and_twin_mismatch_is_refused():
+    agent = DDPGAgent(preset_config("ddpgfd", **SMALL), seed=0)
+    state = agent.state_dict()
+    old = {k: v for k, v in state.items() if k not in ("critics", "critic_targets")}
+    old["critic"], old["critic_target"] = state["critics"][0], state["critic_targets"][0]
+    again = DDPGAgent(preset_config("ddpgfd", **SMALL), seed=1)
+    again.load_state_dict(old)
+    assert torch.equal(again.critic.q_out.weight, agent.critic.q_out.weight)
+    with pytest.raises(ValueError, match="1 critic"):
+        DDPGAgent(preset_config("td3fd", **SMALL), seed=0).load_state_dict(state)
+
+
+def test_cuda_without_cuda_is_refused_at_start():
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA; the refusal is for machines without it")
+    with pytest.raises(LearnerConfigError, match="no CUDA device"):
+        DDPGAgent(preset_config("td3fd", **SMALL, device="cuda"))
+    assert DDPGAgent(preset_config("td3fd", **SMALL, device="auto")).device.type == "cpu"
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device (none here)")
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_cuda_update_follows_the_cpu_one(preset):
+    cpu = DDPGAgent(preset_config(preset, **SMALL, device="cpu", fast_path=False), seed=0)
+    gpu = DDPGAgent(preset_config(preset, **SMALL, device="cuda"), seed=0)
+    gpu.load_state_dict(cpu.state_dict())
+    batch = random_batch()
+    got, want = gpu.update(batch), cpu.update(batch)
+    np.testing.assert_allclose(got.priorities, want.priorities, rtol=1e-3, atol=1e-5)
