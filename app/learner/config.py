@@ -137,6 +137,10 @@ class LearnerConfig:
     """Environment steps between evaluations (run at the next checkpoint); 0 disables."""
     eval_missions: int = 20
     """Seeded random missions per evaluation (paper: 20)."""
+    final_eval_missions: int = 100
+    """Missions of the final evaluation a finished run gives its chosen checkpoint, once with
+    the laser noise of training and once without (:func:`app.learner.evaluate.final_evaluation`):
+    20 missions cannot tell 95% arrivals from 80% (their 95% intervals overlap); 0 skips it."""
 
     def __post_init__(self) -> None:
         for name, typ in _field_types().items():
@@ -192,6 +196,7 @@ class LearnerConfig:
             "noise_sigma_final",
             "eval_every",
             "eval_missions",
+            "final_eval_missions",
             "ou_theta",
             "target_noise",
         )

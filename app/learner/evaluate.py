@@ -1,8 +1,12 @@
-"""``navcoach eval``: seeded random missions with the deterministic actor, laser noise off.
+"""``navcoach eval``: seeded random missions with the deterministic actor.
 
 The paper's "20 random missions" had no code (REFERENCE.md section 2); here mission ``i`` is
 the world's mission for seed ``seed + i``, so two actors evaluated with the same seed face the
-same missions. The learner calls :func:`evaluate` every ``eval_every`` steps.
+same missions. The learner calls :func:`evaluate` every ``eval_every`` steps (laser noise off,
+seeds from :data:`DEFAULT_EVAL_SEED`), and :func:`final_evaluation` once a run has finished,
+on its chosen checkpoint: more missions, on seeds of their own, with the laser noise the robot
+trains with (a real sensor is noisy: a checkpoint with 20 of 20 noise-free arrivals arrived 17
+times with noise) and without it, each count with its 95% interval.
 """
 
 from __future__ import annotations
@@ -22,6 +26,21 @@ from app.game.layout import LAYOUT_VERSION
 
 DEFAULT_EVAL_SEED = 1_000_000
 """Evaluation seeds start here, far from the training run's episode seeds."""
+FINAL_EVAL_SEED = 2_000_000
+"""The final evaluation's seeds: apart from training's and from the periodic evaluation's
+(which a checkpoint was chosen on, so they would flatter it)."""
+Z_95 = 1.959964
+
+
+def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float, float]:
+    """The Wilson score interval of a proportion (sound at 0 and n successes, unlike the
+    normal approximation, which gives [1, 1] for 100 of 100)."""
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    p, n = successes / trials, trials
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, float(centre - half)), min(1.0, float(centre + half)))
 
 
 @dataclass(frozen=True)
@@ -42,6 +61,14 @@ class EvalResult:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def with_intervals(self) -> dict:
+        """The result with the 95% intervals of its arrival and collision rates."""
+        return {
+            **self.to_dict(),
+            "arrival_rate_95": wilson_interval(self.arrivals, self.missions),
+            "collision_rate_95": wilson_interval(self.collisions, self.missions),
+        }
+
     def metrics(self) -> dict[str, float]:
         """The figures the dashboard plots, under their metric names."""
         return {
@@ -59,11 +86,12 @@ def evaluate(
     env_config: EnvConfig | None = None,
     record: Callable[[int, list, str], None] | None = None,
     progress: bool = False,
+    laser_noise: bool = False,
 ) -> EvalResult:
     """Run ``missions`` episodes; ``record(seed, steps, outcome)`` may store each one."""
     if missions < 1:
         raise ValueError(f"missions must be >= 1, got {missions}")
-    config = (env_config or EnvConfig()).with_noise(False)
+    config = (env_config or EnvConfig()).with_noise(laser_noise)
     env = NavEnv(world, config)
     outcomes = {"arrived": 0, "collided": 0, "timeout": 0}
     times, jerks, returns, collided = [], [], [], []
@@ -109,6 +137,23 @@ def evaluate(
     )
 
 
+def final_evaluation(
+    act: Callable[[np.ndarray], np.ndarray],
+    world: str,
+    missions: int,
+    env_config: EnvConfig | None = None,
+    record: Callable[[int, list, str], None] | None = None,
+) -> dict:
+    """The same missions with the laser noise on (the figure that counts) and off."""
+    results = {
+        key: evaluate(
+            act, world, missions, FINAL_EVAL_SEED, env_config, record=record, laser_noise=noisy
+        ).with_intervals()
+        for key, noisy in (("noise_on", True), ("noise_off", False))
+    }
+    return {"missions": missions, "seed": FINAL_EVAL_SEED, **results}
+
+
 def pool_recorder(pool, world: str) -> Callable[[int, list, str], None]:
     """Store evaluation missions in the pool as source ``eval``."""
 
@@ -136,18 +181,32 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=None,
         help=f"control steps before a mission times out (default {EnvConfig().max_steps})",
     )
+    parser.add_argument(
+        "--laser-noise", action="store_true", help="with the laser noise of training (default off)"
+    )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument(
         "--database-url", default=None, help="also store the missions in this pool as source 'eval'"
     )
 
 
+def _percent(k: int, n: int) -> str:
+    low, high = wilson_interval(k, n)
+    return f"{100 * low:.0f}-{100 * high:.0f}%"
+
+
 def format_table(result: EvalResult) -> str:
     ttg = "-" if result.mean_time_to_goal_s is None else f"{result.mean_time_to_goal_s:.1f} s"
     rows = [
         ("missions", result.missions),
-        ("arrivals", result.arrivals),
-        ("collisions", result.collisions),
+        (
+            "arrivals",
+            f"{result.arrivals} (95% interval {_percent(result.arrivals, result.missions)})",
+        ),
+        (
+            "collisions",
+            f"{result.collisions} (95% interval {_percent(result.collisions, result.missions)})",
+        ),
         ("timeouts", result.timeouts),
         ("mean time to goal", ttg),
         ("smoothness (mean |dw|)", f"{result.smoothness:.4f}"),
@@ -183,9 +242,10 @@ def run(args: argparse.Namespace) -> int:
             env_config=env_config,
             record=pool_recorder(pool, world) if pool else None,
             progress=not args.json,
+            laser_noise=args.laser_noise,
         )
     finally:
         if pool is not None:
             pool.close()
-    print(json.dumps(result.to_dict(), indent=2) if args.json else format_table(result))
+    print(json.dumps(result.with_intervals(), indent=2) if args.json else format_table(result))
     return 0

@@ -36,9 +36,9 @@ from app.game.layout import LAYOUT_VERSION
 from app.learner import checkpoint as ckpt
 from app.learner.config import LearnerConfig, LearnerConfigError
 from app.learner.ddpg import DDPGAgent
-from app.learner.evaluate import evaluate
+from app.learner.evaluate import evaluate, final_evaluation
 from app.learner.noise import ExplorationNoise
-from app.learner.policy import model_card
+from app.learner.policy import load_policy, model_card
 from app.learner.replay import ReplayBuffer
 from app.learner.updates import UpdateStats
 
@@ -88,6 +88,10 @@ class _Window:
             if count:
                 out[name] = float(total) / count
         return out
+
+
+class _Stopped(Exception):
+    """A stop request arrived during the final evaluation."""
 
 
 class Trainer:
@@ -353,29 +357,73 @@ class Trainer:
                 file=sys.stderr,
             )
 
+    def _alive(self, what: str, total: int, stoppable: bool = False):
+        """An evaluation's per-mission callback that keeps the heartbeat fresh (they take a
+        while) and says how far it is; a ``stoppable`` one gives up on a stop request."""
+        done = []
+
+        def record(_seed: int, _steps: list, outcome: str) -> None:
+            if stoppable and self.stop_requested:
+                raise _Stopped
+            done.append(outcome)
+            self.pool.heartbeat(
+                self.run_id,
+                "running",
+                step=self.env_steps,
+                message=f"{what}: mission {len(done)}/{total}",
+            )
+
+        return record
+
+    def final_evaluation(self) -> dict | None:
+        """The larger evaluation of this run's chosen checkpoint (once; a resumed finished run
+        whose evaluation was cut short runs it again)."""
+        n = self.config.final_eval_missions
+        chosen = self.pool.best_checkpoint(run_id=self.run_id)
+        if not n or chosen is None or chosen.get("final_eval"):
+            return None
+        self._say(f"final evaluation of the checkpoint at step {chosen['step']}: {n} missions x 2")
+        try:
+            result = final_evaluation(
+                load_policy(chosen["path"]).act,
+                self.world,
+                n,
+                env_config=self.env_config,
+                record=self._alive(
+                    f"final evaluation (step {chosen['step']}), noise on, then off",
+                    2 * n,
+                    stoppable=True,
+                ),
+            )
+        except _Stopped:  # a restart of the finished run evaluates again
+            return None
+        result["checkpoint_step"] = chosen["step"]
+        self.pool.set_final_eval(chosen["id"], result)
+        on = result["noise_on"]
+        self.pool.add_metrics(
+            self.run_id,
+            self.env_steps,
+            {"final_arrivals": float(on["arrivals"]), "final_collisions": float(on["collisions"])},
+        )
+        self._say(
+            f"final evaluation (laser noise on): {on['arrivals']}/{n} arrived, "
+            f"{on['collisions']} collided; noise off: {result['noise_off']['arrivals']}/{n}, "
+            f"{result['noise_off']['collisions']}"
+        )
+        return result
+
     def checkpoint(self, run_eval: bool) -> Path:
         """Save a checkpoint at the current step (after writing pending steps to the pool)."""
         self._flush()
         trained_s = self._elapsed()
         eval_results = None
         if run_eval and self.config.eval_missions > 0:
-            done = []
-
-            def alive(_seed: int, _steps: list, _outcome: str) -> None:
-                done.append(_outcome)  # evaluations take a while: keep the heartbeat fresh
-                self.pool.heartbeat(
-                    self.run_id,
-                    "running",
-                    step=self.env_steps,
-                    message=(f"evaluating: mission {len(done)}/{self.config.eval_missions}"),
-                )
-
             result = evaluate(
                 self.agent.act,
                 self.world,
                 self.config.eval_missions,
                 env_config=self.env_config,
-                record=alive,
+                record=self._alive("evaluating", self.config.eval_missions),
             )
             # what the learner had spent when this evaluation began (earlier ones included)
             eval_results = {**result.to_dict(), "trained_s": round(trained_s, 1)}
@@ -455,6 +503,8 @@ class Trainer:
             # stopped mid-episode: its stored steps stay valid transitions
             self._end_in_pool(self.episode.pool_id, "aborted")
         self.episode = None
+        if self.env_steps >= self.total_steps and not self.stop_requested:
+            self.final_evaluation()
         return "finished" if self.env_steps >= self.total_steps else "stopped"
 
     def _eval_due(self) -> bool:

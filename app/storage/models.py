@@ -144,6 +144,8 @@ class CheckpointRow(Base):
     step: Mapped[int] = mapped_column(BigInteger)
     path: Mapped[str] = mapped_column(String(1024))
     eval_results: Mapped[dict | None] = mapped_column(JSON)
+    final_eval: Mapped[dict | None] = mapped_column(JSON)
+    """The larger evaluation of the run's chosen checkpoint, made when the run ended."""
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
 
 

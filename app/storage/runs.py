@@ -7,7 +7,7 @@ from collections.abc import Iterable
 
 from sqlalchemy import insert, select, update
 
-from app.storage import validation
+from app.storage import checkpoint_ranking, validation
 from app.storage.base import CHECKPOINTS, METRICS, RUNS, PoolBase, iso, max_len, now, require, utc
 from app.storage.models import RUN_STATUSES
 from app.storage.records import PoolError
@@ -134,15 +134,44 @@ class RunRecords(PoolBase):
             require(conn, RUNS, run_id, "run_id")
             return conn.execute(insert(CHECKPOINTS).values(**values)).inserted_primary_key[0]
 
+    def set_final_eval(self, checkpoint_id: int, final_eval: dict) -> None:
+        """Store the final evaluation of a run's chosen checkpoint (replacing an earlier one)."""
+        value = validation.json_object("final_eval", final_eval, optional=False)
+        with self._writer.begin() as conn:
+            require(conn, CHECKPOINTS, checkpoint_id, "checkpoint_id")
+            conn.execute(
+                update(CHECKPOINTS)
+                .where(CHECKPOINTS.c.id == checkpoint_id)
+                .values(final_eval=value)
+            )
+
     def checkpoints(self, run_id: int) -> list[dict]:
-        """A run's checkpoints in step order."""
-        return self._checkpoints(CHECKPOINTS.c.run_id == run_id, newest_first=False)
+        """A run's checkpoints in step order; ``best`` marks the run's chosen one."""
+        rows = self._checkpoints(CHECKPOINTS.c.run_id == run_id, newest_first=False)
+        best = checkpoint_ranking.best_in_run(rows)
+        return [{**row, "best": best is not None and row["id"] == best["id"]} for row in rows]
 
     def latest_checkpoint(self, world: str | None = None) -> dict | None:
         """The newest checkpoint of any run (of ``world``, when given)."""
         where = None if world is None else RUNS.c.world == self._world(world)
         found = self._checkpoints(where, newest_first=True, limit=1)
         return found[0] if found else None
+
+    def best_checkpoint(self, world: str | None = None, run_id: int | None = None) -> dict | None:
+        """The checkpoint a user gets (:mod:`app.storage.checkpoint_ranking`): the chosen one of
+        ``run_id``, or of the best run (of ``world``, when given); it carries ``selection``."""
+        if run_id is not None:
+            where = CHECKPOINTS.c.run_id == run_id
+        else:
+            where = None if world is None else RUNS.c.world == self._world(world)
+        by_run: dict[int, list[dict]] = {}
+        for row in self._checkpoints(where, newest_first=False):
+            by_run.setdefault(row["run_id"], []).append(row)
+        chosen = [checkpoint_ranking.best_in_run(rows) for rows in by_run.values()]
+        best = checkpoint_ranking.best_across_runs(chosen)
+        if best is None:
+            return None
+        return {**best, "selection": checkpoint_ranking.selection(best, len(chosen))}
 
     def _checkpoints(self, where, *, newest_first: bool, limit: int | None = None) -> list[dict]:
         order = (

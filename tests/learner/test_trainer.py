@@ -148,3 +148,30 @@ def test_training_seconds_add_up_over_restarts(pool, tmp_path):
     second = pool.checkpoints(run_id)[-1]["eval_results"]["trained_s"]
     state = load_state(latest_checkpoint(tmp_path, run_id))
     assert 0 < first < second <= state["trained_s"]
+
+
+def test_finished_run_gives_its_chosen_checkpoint_a_final_evaluation(sqlite_pool, tmp_path):
+    """With and without laser noise, on seeds of its own, with intervals; the served actor is
+    never worse by the ranking rule than any evaluated checkpoint of the run."""
+    from app.learner.evaluate import FINAL_EVAL_SEED
+    from app.storage.checkpoint_ranking import _score
+
+    pool = sqlite_pool
+    store_scripted_episode(pool, seed=1)
+    config = tiny_config("td3fd", eval_every=40, checkpoint_every=40, eval_missions=2)
+    run_id = pool.create_run("cluttered", "td3fd", config.to_dict())
+    assert make_trainer(pool, run_id, "td3fd", config, 120, 0, tmp_path).run() == "finished"
+    checkpoints = pool.checkpoints(run_id)
+    (chosen,) = [c for c in checkpoints if c["best"]]
+    assert all(_score(chosen["eval_results"]) >= _score(c["eval_results"]) for c in checkpoints)
+    final = chosen["final_eval"]
+    assert final["missions"] == 2 and final["seed"] == FINAL_EVAL_SEED
+    for key in ("noise_on", "noise_off"):
+        low, high = final[key]["arrival_rate_95"]
+        assert 0 <= low <= final[key]["arrivals"] / 2 <= high <= 1
+    assert [c["final_eval"] is None for c in checkpoints].count(False) == 1
+    assert pool.best_checkpoint(run_id=run_id)["id"] == chosen["id"]
+    assert "final_arrivals" in pool.metrics(run_id)
+    # a restart of the finished run does not evaluate again
+    again = make_trainer(pool, run_id, "td3fd", config, 120, 0, tmp_path)
+    assert again.run() == "finished" and again.final_evaluation() is None

@@ -1,0 +1,85 @@
+"""Which checkpoint a user gets: the ranking rule, in one place.
+
+Within a run, checkpoints are ranked by their periodic evaluation (the same seeded missions
+for every checkpoint of every run): fewer collisions first (as a share of the missions), then
+more arrivals, then a higher mean return; a tie goes to the newer checkpoint. A checkpoint
+without an evaluation ranks below every evaluated one, and among those the newest comes first
+(so a run that evaluates nothing still serves its newest actor).
+
+Across the runs of a world, each run's chosen checkpoint competes. One that has a final
+evaluation (the larger one a finished run gives its chosen checkpoint, with the laser noise
+the robot trains with) outranks one that has not, so a short run lucky on 20 noise-free
+missions does not replace an actor checked on 100 noisy ones; among those with one, the final
+evaluation decides by the same rule, and among those without, the periodic one.
+
+The newest checkpoint of an off-policy run is often not its best (REFERENCE.md section 5):
+serving the newest gave users an actor that collided in 40% of missions when the same run had
+one that arrived in 75%.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+RULE = (
+    "fewest collisions, then most arrivals (as shares of the evaluation's missions), then "
+    "highest mean return; ties to the newer checkpoint; within a run by the periodic "
+    "evaluation; across runs, checkpoints with a final evaluation (laser noise on) first, "
+    "compared by it"
+)
+
+
+def _score(result: dict | None) -> tuple:
+    """Bigger is better; ``()`` (no evaluation) sorts below every evaluated checkpoint."""
+    if not result or not result.get("missions"):
+        return ()
+    n = result["missions"]
+    return (-result["collisions"] / n, result["arrivals"] / n, result.get("mean_return", 0.0))
+
+
+def _newer(checkpoint: dict) -> tuple:
+    return (checkpoint["step"], checkpoint["id"])
+
+
+def final_result(checkpoint: dict) -> dict | None:
+    """The final evaluation's noise-on result, the one that ranks across runs."""
+    final = checkpoint.get("final_eval") or {}
+    return final.get("noise_on")
+
+
+def best_in_run(checkpoints: Iterable[dict]) -> dict | None:
+    """The run's chosen checkpoint by its periodic evaluations (see the module docstring)."""
+    return max(
+        checkpoints,
+        key=lambda c: (bool(_score(c["eval_results"])), _score(c["eval_results"]), _newer(c)),
+        default=None,
+    )
+
+
+def best_across_runs(chosen: Iterable[dict]) -> dict | None:
+    """The best of several runs' chosen checkpoints (see the module docstring)."""
+
+    def key(c: dict) -> tuple:
+        final = final_result(c)
+        decisive = final if final else c["eval_results"]
+        return (final is not None, bool(_score(decisive)), _score(decisive), _newer(c))
+
+    return max(chosen, key=key, default=None)
+
+
+def selection(checkpoint: dict, runs_compared: int) -> dict:
+    """What a model card says about why this checkpoint was served."""
+    if final_result(checkpoint):
+        basis = "its final evaluation (laser noise on)"
+    elif _score(checkpoint["eval_results"]):
+        basis = "its periodic evaluation"
+    else:
+        basis = "no evaluation yet: the newest checkpoint"
+    return {
+        "rule": RULE,
+        "chosen_by": basis,
+        "run_id": checkpoint["run_id"],
+        "checkpoint_id": checkpoint["id"],
+        "step": checkpoint["step"],
+        "runs_compared": runs_compared,
+    }
