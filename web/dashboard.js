@@ -223,6 +223,19 @@ function evaluation(results) {
     .join(", ");
 }
 
+function percent(range) {
+  return `${Math.round(100 * range[0])}-${Math.round(100 * range[1])}%`;
+}
+
+function finalEvaluation(final) {
+  if (!final) return "";
+  return ["noise_on", "noise_off"].filter((k) => final[k]).map((k) => {
+    const r = final[k];
+    return `laser noise ${k === "noise_on" ? "on" : "off"}: ${r.arrivals}/${r.missions} arrived ` +
+      `(${percent(r.arrival_rate_95)}), ${r.collisions} collided (${percent(r.collision_rate_95)})`;
+  }).join("; ");
+}
+
 async function showCheckpoints() {
   const tbody = document.querySelector("#checkpoints tbody");
   const rows = [];
@@ -238,20 +251,32 @@ async function showCheckpoints() {
       links.appendChild(el("a", fmt, { href: url }));
       links.appendChild(document.createTextNode(" "));
     }
-    row(tbody, [c.run_id, c.id, c.step, evaluation(c.eval_results), links]);
+    const tr = row(tbody, [
+      c.run_id, c.id, c.step, c.best ? "★ best of run" : "", evaluation(c.eval_results),
+      finalEvaluation(c.final_eval), links,
+    ]);
+    if (c.best) tr.classList.add("best");
   }
 }
 
-function showLatestActor() {
+async function showBestActor() {
   const world = document.getElementById("world").value;
   const links = document.getElementById("latest-actor");
-  const query = world ? `&world=${encodeURIComponent(world)}` : "";
-  links.replaceChildren(document.createTextNode(`newest actor${world ? ` of ${world}` : ""}: `));
+  const query = world ? `world=${encodeURIComponent(world)}` : "";
+  links.replaceChildren(document.createTextNode(`best actor${world ? ` of ${world}` : ""}: `));
   for (const fmt of ["onnx", "torchscript", "state_dict"]) {
-    links.appendChild(el("a", fmt, { href: `/api/models/latest?format=${fmt}${query}` }));
+    links.appendChild(el("a", fmt, { href: `/api/models/best?format=${fmt}&${query}` }));
     links.appendChild(document.createTextNode(" "));
   }
-  links.appendChild(el("a", "card", { href: `/api/models/latest/card?${query.slice(1)}` }));
+  links.appendChild(el("a", "card", { href: `/api/models/best/card?${query}` }));
+  try {
+    const { selection } = await api(`/api/models/best/card?${query}`);
+    links.appendChild(el("span", ` (run ${selection.run_id}, step ${selection.step}, ` +
+      `checkpoint ${selection.checkpoint_id}: chosen by ${selection.chosen_by}; ` +
+      `this is what "watch the AI" drives)`, { class: "muted", id: "best-why" }));
+  } catch (err) {
+    links.appendChild(el("span", ` (${err.message})`, { class: "muted", id: "best-why" }));
+  }
 }
 
 // ---- pool -------------------------------------------------------------------------
@@ -280,8 +305,13 @@ async function loadWorlds() {
   const { worlds } = await api("/api/leaderboard");
   const select = document.getElementById("world");
   select.replaceChildren(...worlds.map((w) => el("option", w)));
-  select.onchange = showLatestActor;
-  showLatestActor();
+  select.onchange = showBestActor;
+  await showBestActor();
+  const presets = await api("/api/presets");
+  document.getElementById("preset").replaceChildren(...presets.presets.map((p) =>
+    el("option", p.name, p.default ? { selected: "", title: p.description } : { title: p.description })));
+  document.getElementById("preset-why").textContent =
+    `${presets.default} is preselected: ${presets.default_reason}.`;
 }
 
 let refreshing = false;
@@ -294,6 +324,7 @@ async function refresh() {
     showRuns(knownRuns);
     await showPlots();
     await showCheckpoints();
+    await showBestActor();
     showPool(await api("/api/pool/stats"));
   } catch (err) {
     document.getElementById("plot-state").textContent = `refresh failed: ${err.message}`;

@@ -291,6 +291,13 @@ PRESETS: dict[str, Preset] = {
 }
 
 
+DEFAULT_PRESET = "ddpgfd"
+"""The dashboard's preselected preset: the best by the measurements of docs/results/."""
+DEFAULT_PRESET_REASON = (
+    "the paper's method; the TD3 presets are being measured against it (docs/results/)"
+)
+
+
 def preset_config(name: str, **overrides: Any) -> LearnerConfig:
     """The preset's configuration with ``overrides`` on top (e.g. tiny networks in tests)."""
     if name not in PRESETS:
@@ -305,7 +312,8 @@ def parse_override(text: str) -> tuple[str, Any]:
     types = _field_types()
     if not sep or key not in types:
         raise LearnerConfigError(
-            f"--set expects KEY=VALUE with KEY a learner config field, got {text!r}"
+            f"--set expects KEY=VALUE with KEY a learner config field, got {text!r}; the "
+            f"fields are {', '.join(sorted(types))}"
         )
     typ = types[key]
     try:

@@ -28,7 +28,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--preset",
         required=True,
         choices=sorted(PRESETS),
-        help="ddpg (the paper's baseline) or ddpgfd (the paper's method)",
+        help="ddpg (the paper's baseline), ddpgfd (the paper's method), td3 or td3fd (the "
+        "same with TD3's three changes)",
     )
     parser.add_argument("--steps", required=True, type=int, help="self-play environment steps")
     parser.add_argument("--seed", type=int, default=0, help="seed of networks, noise, missions")
@@ -102,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
     from app.game.config import EnvConfig
     from app.learner.checkpoint import run_dir
     from app.learner.config import LearnerConfig
+    from app.learner.device import resolve_device
     from app.learner.trainer import Trainer
     from app.settings import Settings
     from app.storage.pool import Pool
@@ -112,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
         args.preset, args.overrides, args.steps, args.seed, demo_sources, args.episode_steps
     )
     config = LearnerConfig.from_dict(full["learner"])
+    resolve_device(config.device)  # 'cuda' without CUDA: refused before a run row exists
     env_config = EnvConfig.from_dict(full["env"])
     pool = Pool.from_url(args.database_url or settings.database_url)
     try:

@@ -1,4 +1,6 @@
-"""'Watch the AI': the newest trained actor for a world, loaded once per checkpoint file."""
+"""'Watch the AI': the world's best trained actor (the ranking rule of
+:mod:`app.storage.checkpoint_ranking`, the one ``/api/models/best`` serves), loaded once per
+checkpoint file."""
 
 from __future__ import annotations
 
@@ -12,16 +14,16 @@ NO_ACTOR = "no trained actor yet: start a training run from the dashboard"
 
 
 class ActorShelf:
-    """Caches loaded actors by checkpoint path; ``latest`` blocks (run it in a worker thread)."""
+    """Caches loaded actors by checkpoint path; ``best`` blocks (run it in a worker thread)."""
 
     def __init__(self, pool) -> None:
         self._pool = pool
         self._loaded: dict[str, object] = {}
         self._lock = threading.Lock()
 
-    def latest(self, world: str) -> tuple[object | None, str]:
+    def best(self, world: str) -> tuple[object | None, str]:
         """(actor, message): the actor is None with the reason when none can drive."""
-        checkpoint = self._pool.latest_checkpoint(world)
+        checkpoint = self._pool.best_checkpoint(world)
         if checkpoint is None:
             return None, NO_ACTOR
         path = str(checkpoint["path"])
@@ -38,12 +40,12 @@ class ActorShelf:
             # only compete with the game's own threads for the cores.
             torch.set_num_threads(1)
             if not Path(path).exists():
-                return None, f"the newest checkpoint is missing on this server ({path})"
+                return None, f"the best checkpoint is missing on this server ({path})"
             try:
                 actor = load_policy(path)
             except (OSError, ValueError) as exc:
                 log.warning("cannot load actor %s: %s", path, exc)
-                return None, f"the newest checkpoint cannot be loaded: {exc}"
+                return None, f"the best checkpoint cannot be loaded: {exc}"
             self._loaded = {path: actor}
             return actor, self._describe(checkpoint)
 

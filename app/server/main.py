@@ -23,6 +23,7 @@ ROUTE_MODULES = [
     "app.server.routes.game",
     "app.server.routes.operator",
     "app.server.routes.runs",
+    "app.server.routes.presets",
     "app.server.routes.models",
     "app.server.routes.leaderboard",
     "app.server.routes.pool_stats",

@@ -55,6 +55,8 @@ def checkpoint_card(request: Request, checkpoint: dict) -> dict:
         "world": run.get("world", policy.card.get("world")),
         "steps": checkpoint["step"],
         "eval_results": checkpoint.get("eval_results"),
+        "final_eval": checkpoint.get("final_eval"),
+        **({"selection": checkpoint["selection"]} if "selection" in checkpoint else {}),
     }
 
 

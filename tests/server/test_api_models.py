@@ -88,3 +88,60 @@ def test_a_checkpoint_whose_file_is_gone_is_404(trained, tmp_path):
     (tmp_path / "actor.pt").unlink()
     response = api.get(f"/api/runs/{run}/checkpoints/{checkpoint}/actor?format=onnx")
     assert response.status_code == 404 and "actor.pt" in response.json()["detail"]
+
+
+def result(arrivals: int, collisions: int, missions: int = 20) -> dict:
+    timeouts = missions - arrivals - collisions
+    return {"missions": missions, "arrivals": arrivals, "collisions": collisions,
+            "timeouts": timeouts, "mean_return": 0.0}  # fmt: skip
+
+
+def test_best_actor_is_served_not_the_newest(trained, tmp_path):
+    """The issue's case: evaluations 15/5, 8/8, 8/12 (arrivals/collisions) at 5k, 10k, 15k
+    steps, then a short run of another preset: the 5k actor is served, with the reason."""
+    api, _, _, _ = trained
+    pool = api.app.state.pool
+    long_run = pool.create_run("cluttered", "td3fd", {})
+    actors = {}
+    for step, (arrived, collided) in zip((5_000, 10_000, 15_000), ((15, 5), (8, 8), (8, 12))):
+        path = tmp_path / f"actor-{step}.pt"
+        card = model_card(
+            hidden=HIDDEN, world="cluttered", steps=step, run_id=long_run, preset="td3fd"
+        )
+        save_actor(path, Actor(HIDDEN), card)
+        actors[step] = (
+            pool.add_checkpoint(long_run, step, str(path), result(arrived, collided)),
+            path,
+        )
+    best_id, best_path = actors[5_000]
+    pool.set_final_eval(best_id, {"missions": 100, "noise_on": result(80, 15, 100)})
+    short = pool.create_run("cluttered", "ddpg", {})
+    short_path = tmp_path / "short.pt"
+    save_actor(
+        short_path,
+        Actor(HIDDEN),
+        model_card(hidden=HIDDEN, world="cluttered", steps=10, run_id=short, preset="ddpg"),
+    )
+    newest = pool.add_checkpoint(short, 10, str(short_path), result(20, 0))
+
+    for route in ("best", "latest"):
+        card = api.get(f"/api/models/{route}/card?world=cluttered").json()
+        assert card["checkpoint_id"] == best_id and card["steps"] == 5_000
+        assert card["selection"]["chosen_by"].startswith("its final evaluation")
+        assert card["selection"]["runs_compared"] == 2 and "collisions" in card["selection"]["rule"]
+        assert card["final_eval"]["noise_on"]["arrivals"] == 80
+    state = api.get("/api/models/best?world=cluttered&format=state_dict")
+    expected = load_policy(best_path).act(observation())
+    actor = Actor(HIDDEN)
+    actor.load_state_dict(torch.load(io.BytesIO(state.content), weights_only=True)["state_dict"])
+    with torch.no_grad():
+        np.testing.assert_allclose(
+            actor(torch.from_numpy(observation()[None]))[0].numpy(), expected
+        )
+    assert api.get("/api/models/newest/card?world=cluttered").json()["checkpoint_id"] == newest
+    assert api.get(f"/api/models/best/card?run_id={short}").json()["checkpoint_id"] == newest
+    marks = {c["id"]: c["best"] for c in api.get(f"/api/runs/{long_run}/checkpoints").json()}
+    assert marks == {actors[5_000][0]: True, actors[10_000][0]: False, actors[15_000][0]: False}
+    assert api.get("/api/models/best/card?run_id=999").status_code == 404
+    assert api.get("/api/models/best/card?run_id=0").status_code in (400, 422)
+    assert api.get("/api/models/best/card?run_id=abc").status_code in (400, 422)

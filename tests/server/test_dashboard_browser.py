@@ -101,9 +101,19 @@ def test_dashboard_shows_live_overlaid_plots_of_two_runs(tmp_path):
         download = page.request.get(f"{base}{onnx}")
         assert download.status == 200 and "x-model-card" in download.headers
         assert "arrivals" in checkpoints.first.inner_text()
+        best = page.locator("#checkpoints tbody tr.best")
+        wait_for(lambda: best.count() == 2, 30, "each finished run's chosen checkpoint marked")
+        wait_for(lambda: "laser noise on" in best.first.inner_text(), 30, "final evaluations")
+        assert "★ best of run" in best.first.inner_text()
         card = page.locator("#latest-actor a", has_text="card").get_attribute("href")
-        assert card == "/api/models/latest/card?world=cluttered"
-        assert page.request.get(f"{base}{card}").json()["world"] == "cluttered"
+        assert card == "/api/models/best/card?world=cluttered"
+        served = page.request.get(f"{base}{card}").json()
+        assert served["world"] == "cluttered" and served["final_eval"]["missions"] == 2
+        why = page.locator("#best-why").inner_text()
+        assert f"step {served['steps']}" in why and "chosen by its final evaluation" in why
+        options = page.locator("#preset option").all_inner_texts()
+        assert set(options) == {"ddpg", "ddpgfd", "td3", "td3fd"}
+        assert "is preselected" in page.locator("#preset-why").inner_text()
         page.locator("#pool-summary", has_text="transitions").wait_for(timeout=PAGE_TIMEOUT_MS)
         screenshot(page, "dashboard.png")
 

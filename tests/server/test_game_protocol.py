@@ -143,7 +143,7 @@ class FixedActor:
 
 def test_watch_the_ai_then_take_over(live, player):
     base, app = live
-    app.state.actors.latest = lambda world: (FixedActor(), "the AI is driving")
+    app.state.actors.best = lambda world: (FixedActor(), "the AI is driving")
 
     async def go():
         client = GameClient(base, player["token"])
@@ -209,7 +209,7 @@ def test_the_player_after_the_last_seat_is_refused_clearly(live):
 
 
 @pytest.mark.slow
-def test_watch_the_latest_trained_actor(live, player, tmp_path):
+def test_watch_the_best_trained_actor(live, player, tmp_path):
     from app.learner.networks import Actor
     from app.learner.policy import model_card, save_actor
 
@@ -222,7 +222,10 @@ def test_watch_the_latest_trained_actor(live, player, tmp_path):
         Actor(32),
         model_card(hidden=32, world="cluttered", steps=10, run_id=run_id, preset="ddpgfd"),
     )
-    pool.add_checkpoint(run_id, 10, str(path))
+    good = {"missions": 20, "arrivals": 15, "collisions": 0, "mean_return": 1.0}
+    pool.add_checkpoint(run_id, 10, str(path), good)
+    worse = {**good, "collisions": 5}  # newer and worse: not the one the AI drives
+    pool.add_checkpoint(run_id, 20, str(tmp_path / "missing.pt"), worse)
 
     async def go():
         client = GameClient(base, player["token"])
@@ -234,7 +237,7 @@ def test_watch_the_latest_trained_actor(live, player, tmp_path):
         return notice, states
 
     notice, states = asyncio.run(go())
-    assert f"run {run_id}" in notice["message"] and notice["mode"] == "agent"
+    assert f"run {run_id}, step 10)" in notice["message"] and notice["mode"] == "agent"
     assert [s["mode"] for s in states] == ["agent"] * 3
     ended_episodes(pool, 1)
     assert pool.episode_counts().get("agent") == 1

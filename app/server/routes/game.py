@@ -249,7 +249,7 @@ async def _dispatch(websocket: WebSocket, session, app, message: protocol.Messag
     elif isinstance(message, protocol.Ping):
         await websocket.send_text(json.dumps({"type": "pong", "t": message.t}))
     elif isinstance(message, protocol.Command) and message.name == "watch_ai":
-        actor, notice = await run_in_threadpool(app.state.actors.latest, session.world)
+        actor, notice = await run_in_threadpool(app.state.actors.best, session.world)
         if actor is None:
             await websocket.send_text(
                 json.dumps({"type": "notice", "mode": session.mode, "message": notice})

@@ -1,4 +1,11 @@
-"""``/api/models/latest``: the newest trained actor (optionally of one world) and its card."""
+"""``/api/models/...``: the trained actor a user gets, and its card.
+
+``best`` (and ``latest``, which served the newest checkpoint until the best-checkpoint rule
+came, and now serves the same as ``best``) picks by :mod:`app.storage.checkpoint_ranking`:
+the chosen checkpoint of the named run, or of the world's best run. ``newest`` is the newest
+checkpoint of any run, for whoever wants exactly that. The card's ``selection`` says which
+checkpoint was picked and why.
+"""
 
 from __future__ import annotations
 
@@ -9,14 +16,32 @@ from fastapi.responses import FileResponse
 
 from app.server.errors import NotFound
 from app.server.model_files import Format, actor_file, checkpoint_card
-from app.server.params import World
+from app.server.params import MAX_ID, World
 
 router = APIRouter(prefix="/api/models", tags=["models"])
 
 WorldQuery = Annotated[World | None, Query(description="only this world's runs")]
+RunQuery = Annotated[int | None, Query(ge=1, le=MAX_ID, description="this run's chosen checkpoint")]
+ACTOR = {
+    "response_class": FileResponse,
+    "responses": {200: {"content": {"application/octet-stream": {}}}},
+}
 
 
-def _latest(request: Request, world: str | None) -> dict:
+def _best(request: Request, world: str | None, run_id: int | None) -> dict:
+    pool = request.app.state.pool
+    if run_id is not None and pool.get_run(run_id) is None:
+        raise NotFound(f"run {run_id} does not exist")
+    checkpoint = pool.best_checkpoint(world=world, run_id=run_id)
+    if checkpoint is None:
+        where = (
+            f" for run {run_id}" if run_id is not None else f" for world {world!r}" if world else ""
+        )
+        raise NotFound(f"no trained actor yet{where}")
+    return checkpoint
+
+
+def _newest(request: Request, world: str | None) -> dict:
     checkpoint = request.app.state.pool.latest_checkpoint(world=world)
     if checkpoint is None:
         where = f" for world {world!r}" if world else ""
@@ -24,16 +49,38 @@ def _latest(request: Request, world: str | None) -> dict:
     return checkpoint
 
 
-@router.get(
-    "/latest",
-    response_class=FileResponse,
-    responses={200: {"content": {"application/octet-stream": {}}}},
-)
-def latest_actor(request: Request, format: Format = "onnx", world: WorldQuery = None):
-    """Download the newest checkpoint's actor; the model card is in ``X-Model-Card``."""
-    return actor_file(request, _latest(request, world), format)
+@router.get("/best", **ACTOR)
+def best_actor(
+    request: Request, format: Format = "onnx", world: WorldQuery = None, run_id: RunQuery = None
+):
+    """Download the best actor (see the card's ``selection``); the card is in ``X-Model-Card``."""
+    return actor_file(request, _best(request, world, run_id), format)
+
+
+@router.get("/best/card")
+def best_card(request: Request, world: WorldQuery = None, run_id: RunQuery = None) -> dict:
+    return checkpoint_card(request, _best(request, world, run_id))
+
+
+@router.get("/latest", **ACTOR)
+def latest_actor(
+    request: Request, format: Format = "onnx", world: WorldQuery = None, run_id: RunQuery = None
+):
+    """The same as ``/api/models/best`` (kept for clients of the old route)."""
+    return actor_file(request, _best(request, world, run_id), format)
 
 
 @router.get("/latest/card")
-def latest_card(request: Request, world: WorldQuery = None) -> dict:
-    return checkpoint_card(request, _latest(request, world))
+def latest_card(request: Request, world: WorldQuery = None, run_id: RunQuery = None) -> dict:
+    return checkpoint_card(request, _best(request, world, run_id))
+
+
+@router.get("/newest", **ACTOR)
+def newest_actor(request: Request, format: Format = "onnx", world: WorldQuery = None):
+    """The newest checkpoint of any run, whatever its evaluation."""
+    return actor_file(request, _newest(request, world), format)
+
+
+@router.get("/newest/card")
+def newest_card(request: Request, world: WorldQuery = None) -> dict:
+    return checkpoint_card(request, _newest(request, world))

@@ -72,6 +72,10 @@ class CheckpointOut(BaseModel):
     run_id: int
     step: int
     eval_results: dict | None = None
+    final_eval: dict | None = Field(
+        None, description="the final evaluation a finished run gave its chosen checkpoint"
+    )
+    best: bool = Field(False, description="the run's chosen checkpoint (the ranking rule)")
     created_at: dt.datetime | None = None
     downloads: dict[str, str]
 
