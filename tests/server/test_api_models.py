@@ -103,7 +103,9 @@ def test_best_actor_is_served_not_the_newest(trained, tmp_path):
     pool = api.app.state.pool
     long_run = pool.create_run("cluttered", "td3fd", {})
     actors = {}
-    for step, (arrived, collided) in zip((5_000, 10_000, 15_000), ((15, 5), (8, 8), (8, 12))):
+    for step, (arrived, collided) in zip(
+        (5_000, 10_000, 15_000), ((15, 5), (8, 8), (8, 12)), strict=False
+    ):
         path = tmp_path / f"actor-{step}.pt"
         card = model_card(
             hidden=HIDDEN, world="cluttered", steps=step, run_id=long_run, preset="td3fd"
