@@ -1,7 +1,8 @@
 """``navcoach experiment --world cluttered|corridor --seeds K --steps N [--quick|--full]``.
 
 From an empty pool of its own (``--data-dir``), it records scripted demonstrations through the
-game websocket, trains ``ddpg`` and ``ddpgfd`` on the same seeds and budget, and writes
+game websocket, trains ``ddpg``, ``ddpgfd``, ``td3`` and ``td3fd`` (``--methods`` for fewer)
+on the same seeds and budget, and writes
 ``docs/results/<world>.md`` with the figures. Stop it with Ctrl-C; the same command resumes.
 """
 
@@ -23,6 +24,8 @@ MODES = {
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from app.experiment.report import METHODS  # numpy only
+
     parser.add_argument("--world", required=True, help="world to run in (cluttered or corridor)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--quick", dest="mode", action="store_const", const="quick")
@@ -40,6 +43,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
         help="learner config override for every run (for ablations; changes the experiment tag)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--methods", default=",".join(METHODS),
+        help=f"which of {', '.join(METHODS)} to train (ddpg always; default all)",
     )  # fmt: skip
     parser.add_argument(
         "--variant", dest="variants", action="append", default=[], metavar="NAME=PRESET[,K=V...]",
@@ -74,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         data_dir=(args.data_dir or Path("data") / f"experiment-{args.world}").resolve(),
         learner_overrides=tuple(args.overrides),
         variants=tuple(runner.parse_variant(v) for v in args.variants),
+        base_methods=runner.parse_methods(args.methods),
     )
     if len({m.name for m in config.methods}) != len(config.methods):
         raise ValueError("--variant names must differ from each other")

@@ -1,5 +1,8 @@
 """The experiment's figures as PNG, after the paper's figures 6 and 7 (reward and Q against
-steps, mean over seeds with their spread) plus evaluation collisions against steps."""
+steps, mean over seeds with their spread) plus evaluation collisions against steps, and the
+first steps of training seen from the learner's side (Q on demonstrated against the actor's
+actions, the critic's loss on each kind of row, the actor's saturation): where an early
+collapse of the demonstration methods would show."""
 
 from __future__ import annotations
 
@@ -9,11 +12,19 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
-from app.experiment.report import RunRecord, Summary  # noqa: E402
+from app.experiment.report import RunRecord, Summary, band  # noqa: E402
 
-LABELS = {"ddpg": "DDPG (uniform replay, no demos)", "ddpgfd": "DDPG + PER + demos"}
-"""Legend text of the paper's two methods; a variant is labelled with its name."""
+LABELS = {
+    "ddpg": "DDPG (uniform replay, no demos)",
+    "ddpgfd": "DDPG + PER + demos",
+    "td3": "TD3 (uniform replay, no demos)",
+    "td3fd": "TD3 + PER + demos",
+}
+"""Legend text of the default methods; a variant is labelled with its name."""
+EARLY_STEPS = 8000
+"""The collapse figure's horizon."""
 PALETTE = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
 
 
@@ -28,6 +39,7 @@ def write_figures(world: str, summary: Summary, runs: list[RunRecord], out: Path
         _curve(world, summary, "reward", "mean step reward (4000-step window)", out),
         _curve(world, summary, "q", "mean Q", out),
         _collisions(world, summary, runs, out),
+        _collapse(world, summary, runs, out),
     ]
 
 
@@ -65,6 +77,40 @@ def _collisions(world: str, summary: Summary, runs: list[RunRecord], out: Path) 
         title=f"{world}: evaluation collisions (one line per seed)",
     )
     return _save(fig, ax, out / f"{world}_collisions.png")
+
+
+def _collapse(world: str, summary: Summary, runs: list[RunRecord], out: Path) -> Path:
+    """Three panels over the first :data:`EARLY_STEPS` steps, seed means: Q(s, a) of the
+    demonstrated action (solid) against Q(s, pi(s)) on the same states (dashed); the critic's
+    loss on demonstration (solid) and agent rows (dashed); the actor's saturated share."""
+    grid = np.linspace(0, EARLY_STEPS, 80)
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    panels = (
+        (axes[0], (("q_demo", "-"), ("q_pi_demo", "--")), "Q on demonstrated states"),
+        (axes[1], (("critic_loss_demo", "-"), ("critic_loss_agent", "--")), "critic loss"),
+        (axes[2], (("actor_saturation", "-"),), "share of saturated actor outputs"),
+    )
+    for m, (color, label) in _styles(summary.methods).items():
+        mine = [r for r in runs if r.method == m]
+        for ax, keys, _ in panels:
+            for key, ls in keys:
+                series = [r.collapse.get(key, []) for r in mine]
+                if not any(series):
+                    continue
+                b = band(series, grid)
+                ax.plot(b.steps, b.mean, color=color, ls=ls, label=f"{label}: {key}")
+    for ax, _, title in panels:
+        ax.set(xlabel="environment steps", title=title)
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6, loc="best")
+    axes[1].set_yscale("symlog")
+    fig.suptitle(f"{world}: the first {EARLY_STEPS:,} steps from the learner's side")
+    fig.tight_layout()
+    path = out / f"{world}_early.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 def _save(fig, ax, path: Path) -> Path:

@@ -16,23 +16,42 @@ repeated in every results file:
   (to the end of training). Stricter than *reach*: a curve that touches the level early and
   sinks below it again (the corridor's ddpgfd did) reaches it early but holds it only later.
 - *collision-free*: the first evaluation in which no mission of the set collided.
+- *served*: the checkpoint the run would serve by the ranking rule
+  (:mod:`app.storage.checkpoint_ranking`), and its *final evaluation*: more missions, on seeds
+  of their own, with the laser noise of training.
+
+Every per-seed figure also gets a median over seeds with a 95% bootstrap interval
+(:mod:`app.experiment.intervals`), so two methods whose intervals overlap are reported as not
+distinguishable.
 """
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from app.experiment.intervals import Interval, median_interval, ratio_interval
+
 BASELINE = "ddpg"
 """The method whose plateau the others must reach (the paper's plain DDPG)."""
-METHODS = (BASELINE, "ddpgfd")
-"""What every experiment trains; ablation variants come after these."""
+METHODS = (BASELINE, "ddpgfd", "td3", "td3fd")
+"""What an experiment trains by default (the paper's two, then TD3 without and with the
+demonstrations); ablation variants come after these."""
+COLLAPSE_METRICS = (
+    "q_demo",
+    "q_pi_demo",
+    "critic_loss_demo",
+    "critic_loss_agent",
+    "actor_saturation",
+)
+"""The learner's metrics that show what happens in a demonstration method's first steps."""
 
 
 def method_order(runs: list[RunRecord]) -> list[str]:
-    """The methods of ``runs``: the two of the paper first, then variants as they appear."""
+    """The methods of ``runs``: the default ones first, then variants as they appear."""
     seen = list(dict.fromkeys(r.method for r in runs))
     return [m for m in METHODS if m in seen or m == BASELINE] + [
         m for m in seen if m not in METHODS
@@ -59,6 +78,12 @@ class RunRecord:
     """The code the run was created with (not recorded by runs made before 2026-12-13 13:10)."""
     demo_fraction: list[tuple[int, float]] = field(default_factory=list)
     """(env step, share of demonstrations in the batches sampled since the previous row)"""
+    served: dict | None = None
+    """The periodic evaluation (with its ``step``) of the checkpoint the run serves."""
+    final: dict | None = None
+    """That checkpoint's final evaluation (``noise_on`` / ``noise_off``), once the run ended."""
+    collapse: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
+    """The :data:`COLLAPSE_METRICS` series."""
 
 
 @dataclass(frozen=True)
@@ -148,6 +173,55 @@ class Summary:
     demo_share: dict[str, tuple[float | None, float | None]]
     """Per method: the mean share of demonstrations in its sampled batches up to
     ``early_steps`` and over the whole run (None without metric rows)."""
+    seed_figures: dict[str, dict[str, list[float]]] = field(default_factory=dict)
+    """Per method, per figure (:data:`SEED_FIGURES`): one value per seed, ``inf`` for never."""
+    intervals: dict[str, dict[str, Interval | None]] = field(default_factory=dict)
+    """Per method, per figure: the median over seeds and its 95% bootstrap interval."""
+    ratio_intervals: dict[str, Interval | None] = field(default_factory=dict)
+    """Per method other than ddpg: median steps to reach over ddpg's, with its interval."""
+    final_missions: int = 0
+    """Missions of the served checkpoints' final evaluations (0 when none has one)."""
+    curve_min: dict[str, tuple[float, int] | None] = field(default_factory=dict)
+    """Per method: the lowest point of its seed-mean reward curve and its step (the early
+    collapse of the demonstration methods shows here)."""
+
+
+SEED_FIGURES = {
+    "reach": "steps to reach ddpg's plateau (own curve)",
+    "collision_free": "steps to the first collision-free evaluation",
+    "curve_min": "lowest point of the seed's reward curve",
+    "served_arrivals": "served checkpoint: arrivals in the periodic evaluation",
+    "served_collisions": "served checkpoint: collisions in the periodic evaluation",
+    "final_arrivals": "served checkpoint, final evaluation (laser noise on): arrivals",
+    "final_collisions": "served checkpoint, final evaluation (laser noise on): collisions",
+    "final_arrivals_off": "served checkpoint, final evaluation (laser noise off): arrivals",
+    "final_collisions_off": "served checkpoint, final evaluation (laser noise off): collisions",
+}
+"""What is measured per seed, and so gets a median and an interval."""
+
+
+def _seed_figures(run: RunRecord, grid: np.ndarray, threshold: float | None, config) -> dict:
+    """One run's per-seed figures (``inf`` where it never got there, NaN where not measured)."""
+    nan = math.nan
+    reach = math.inf
+    if threshold is not None:
+        hit = first_step_reaching(band([run.reward], grid), threshold, config.reach_min_step)
+        reach = math.inf if hit is None else float(hit)
+    free = first_collision_free(run.evals)
+    rewards = [v for _, v in run.reward]
+    served, final = run.served or {}, run.final or {}
+    on, off = final.get("noise_on") or {}, final.get("noise_off") or {}
+    return {
+        "reach": reach,
+        "collision_free": math.inf if free is None else float(free["step"]),
+        "curve_min": float(min(rewards)) if rewards else nan,
+        "served_arrivals": float(served.get("arrivals", nan)),
+        "served_collisions": float(served.get("collisions", nan)),
+        "final_arrivals": float(on.get("arrivals", nan)),
+        "final_collisions": float(on.get("collisions", nan)),
+        "final_arrivals_off": float(off.get("arrivals", nan)),
+        "final_collisions_off": float(off.get("collisions", nan)),
+    }
 
 
 def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> Summary:
@@ -210,6 +284,7 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
             for m, rs in by_method.items()
         },
         bands=bands,
+        **_spread(by_method, grid, threshold, config),
         demo_share={
             m: (
                 mean_share(rs, config.early_steps),
@@ -218,6 +293,36 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
             for m, rs in by_method.items()
         },
     )
+
+
+def _spread(by_method: dict[str, list[RunRecord]], grid, threshold, config) -> dict:
+    """Per-seed figures, their medians and intervals, the ratio's interval, curve minima."""
+    figures = {}
+    for m, rs in by_method.items():
+        per_run = [_seed_figures(r, grid, threshold, config) for r in rs]
+        figures[m] = {name: [f[name] for f in per_run] for name in SEED_FIGURES}
+    intervals = {
+        m: {
+            name: median_interval([v for v in values if not math.isnan(v)])
+            for name, values in f.items()
+        }
+        for m, f in figures.items()
+    }
+    base = figures.get(BASELINE, {}).get("reach", [])
+    ratios = {m: ratio_interval(f["reach"], base) for m, f in figures.items() if m != BASELINE}
+    curve_min = {}
+    for m, rs in by_method.items():
+        b = band([r.reward for r in rs], grid)
+        i = int(np.nanargmin(b.mean)) if np.isfinite(b.mean).any() else None
+        curve_min[m] = None if i is None else (float(b.mean[i]), int(b.steps[i]))
+    finals = [(r.final or {}).get("missions", 0) for rs in by_method.values() for r in rs]
+    return {
+        "final_missions": max(finals, default=0),
+        "seed_figures": figures,
+        "intervals": intervals,
+        "ratio_intervals": ratios,
+        "curve_min": curve_min,
+    }
 
 
 def mean_share(runs: list[RunRecord], up_to: int | None) -> float | None:

@@ -6,11 +6,20 @@ from __future__ import annotations
 import statistics
 from pathlib import Path
 
-from app.experiment.report import BASELINE, ReportConfig, RunRecord, Summary
+from app.experiment.intervals import fmt as fmt_interval
+from app.experiment.report import BASELINE, SEED_FIGURES, ReportConfig, RunRecord, Summary
 
 TARGET_RATIO = 0.2
 TARGET_STEPS = 25_000
 TARGET_WALL_S = 15 * 60
+TARGET_RATIO_HIGH = 0.3
+"""The ratio interval's upper end must be at most this."""
+SERVED_TARGETS = {
+    # world: (min arrivals of 20 on the run's evaluation, final: min arrival share, max collision share)
+    "cluttered": (19, 0.95, 0.02),
+    "corridor": (17, None, None),
+}
+"""The served actor's targets per world, for every seed (issue 13)."""
 
 
 def _fmt(value, digits: int = 1, unit: str = "") -> str:
@@ -47,6 +56,98 @@ def _variants(variants: dict[str, str] | None) -> list[str]:
     lines = ["Ablation variants, trained on the same seeds, budget and demonstrations:", ""]
     lines += [f"- `{name}`: {what}" for name, what in variants.items()]
     return [*lines, ""]
+
+
+def _served(run: RunRecord) -> str:
+    if not run.served:
+        return "n/a"
+    s = run.served
+    if "missions" not in s:
+        return f"{s['step']:,} (not evaluated)"
+    return f"{s['step']:,}: {s['arrivals']} / {s['collisions']} / {s['timeouts']}"
+
+
+def _final(run: RunRecord) -> str:
+    if not run.final:
+        return "n/a"
+    parts = []
+    for key in ("noise_on", "noise_off"):
+        r = run.final[key]
+        parts.append(f"{r['arrivals']}/{r['missions']}, {r['collisions']}")
+    return " / ".join(parts)
+
+
+def _across_seeds(world: str, summary: Summary, methods: list[str]) -> list[str]:
+    """Medians over seeds with 95% bootstrap intervals, whether each method can be told
+    apart from ddpg, and the served actor's targets seed by seed."""
+    iv = summary.intervals
+    lines = [
+        "",
+        "## Across seeds: median and 95% bootstrap interval",
+        "",
+        "Each cell is the median over seeds, with the 95% percentile interval of that median "
+        "over 10,000 seed resamples in brackets (`never`: a seed that did not get there counts "
+        "as never). *Not distinguishable* means the method's interval overlaps ddpg's.",
+        "",
+        "| figure | " + " | ".join(methods) + " |",
+        "|---|" + "---|" * len(methods),
+    ]
+    for key, label in SEED_FIGURES.items():
+        if all(iv[m].get(key) is None for m in methods):
+            continue
+        digits = 2 if key == "curve_min" else 0
+        cells = []
+        for m in methods:
+            cell = fmt_interval(iv[m].get(key), digits)
+            mine, base = iv[m].get(key), iv[BASELINE].get(key)
+            if m != BASELINE and mine and base and mine.overlaps(base):
+                cell += ", not distinguishable"
+            cells.append(cell)
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    ratio_cells = ["1"] + [fmt_interval(summary.ratio_intervals.get(m), 2) for m in methods[1:]]
+    lines.append(
+        f"| median steps to reach over ddpg's (target <= {TARGET_RATIO}, upper end <= "
+        f"{TARGET_RATIO_HIGH}) | " + " | ".join(ratio_cells) + " |"
+    )
+    minima = [
+        "n/a" if summary.curve_min.get(m) is None
+        else f"{summary.curve_min[m][0]:.2f} at step {summary.curve_min[m][1]:,}"
+        for m in methods
+    ]  # fmt: skip
+    lines.append("| lowest point of the seed-mean reward curve | " + " | ".join(minima) + " |")
+    lines += ["", *_served_targets(world, summary, methods)]
+    return lines
+
+
+def _served_targets(world: str, summary: Summary, methods: list[str]) -> list[str]:
+    """Issue 13's per-seed targets for the served actor, method by method."""
+    if world not in SERVED_TARGETS:
+        return []
+    need, share_in, share_out = SERVED_TARGETS[world]
+    rule = f"0 collisions and at least {need} arrivals on the run's evaluation"
+    if share_in is not None:
+        rule += (
+            f", and at least {share_in:.0%} arrivals with at most {share_out:.0%} collisions on "
+            "its final evaluation (laser noise on)"
+        )
+    lines = [
+        f"Served actor, every seed: {rule}.",
+        "",
+        "| method | seeds meeting it | met |",
+        "|---|---|---|",
+    ]
+    for m in methods:
+        f = summary.seed_figures[m]
+        ok = []
+        for i in range(len(f["served_arrivals"])):
+            good = f["served_collisions"][i] == 0 and f["served_arrivals"][i] >= need
+            if share_in is not None:
+                n = summary.final_missions or 1
+                good = good and f["final_arrivals"][i] >= share_in * n
+                good = good and f["final_collisions"][i] <= share_out * n
+            ok.append(good)
+        lines.append(f"| {m} | {sum(ok)} of {len(ok)} | {'yes' if ok and all(ok) else 'no'} |")
+    return lines
 
 
 def render(
@@ -186,13 +287,15 @@ def render(
             for m in methods
         ],
     )
+    lines += _across_seeds(world, summary, methods)
     lines += [
         "",
         "## Per seed",
         "",
         "| method | seed | run | first collision-free step | learner wall-clock | "
-        "last eval: arrivals / collisions / timeouts |",
-        "|---|---|---|---|---|---|",
+        "last eval: arrivals / collisions / timeouts | served checkpoint: step, its evaluation "
+        "| its final evaluation, noise on / off: arrivals, collisions |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for m in methods:
         for run, first, last in zip(
@@ -210,7 +313,8 @@ def render(
                     )
             lines.append(
                 f"| {m} | {run.seed} | {run.run_id} | {_fmt(first and first['step'])} | "
-                f"{_fmt(first and first['wall_s'], 0, ' s')} | {tail} |"
+                f"{_fmt(first and first['wall_s'], 0, ' s')} | {tail} | {_served(run)} "
+                f"| {_final(run)} |"
             )
     lines += ["", "## Figures", ""]
     lines += [f"![{p.stem}]({p.name})" for p in figures]

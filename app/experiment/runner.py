@@ -22,7 +22,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from app.experiment.report import METHODS, RunRecord
+from app.experiment.report import BASELINE, COLLAPSE_METRICS, METHODS, RunRecord
 from app.storage.pool import Pool
 
 DEMO_SOURCE = "scripted"
@@ -42,7 +42,20 @@ class Method:
         return f"preset `{self.preset}` with {changes}"
 
 
-PAPER_METHODS = tuple(Method(name, name) for name in METHODS)
+DEFAULT_METHODS = tuple(Method(name, name) for name in METHODS)
+
+
+def parse_methods(text: str) -> tuple[Method, ...]:
+    """``ddpg,td3fd`` from the command line: a subset of :data:`METHODS`, ddpg included."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = sorted(set(names) - set(METHODS))
+    if unknown:
+        raise ValueError(
+            f"--methods: {', '.join(unknown)} unknown; choose from {', '.join(METHODS)}"
+        )
+    if BASELINE not in names:
+        raise ValueError(f"--methods must include {BASELINE}: the others are measured against it")
+    return tuple(m for m in DEFAULT_METHODS if m.name in names)
 
 
 def parse_variant(text: str) -> Method:
@@ -55,7 +68,7 @@ def parse_variant(text: str) -> Method:
     if not sep or not name.replace("-", "").replace("_", "").isalnum():
         raise ValueError(f"--variant expects NAME=PRESET[,KEY=VALUE...], got {text!r}")
     if name in METHODS:
-        raise ValueError(f"--variant name {name!r} is taken by one of the paper's methods")
+        raise ValueError(f"--variant name {name!r} is taken by one of the methods {METHODS}")
     if preset not in PRESETS:
         raise ValueError(f"--variant {name}: preset must be one of {sorted(PRESETS)}")
     for override in overrides:
@@ -80,12 +93,15 @@ class ExperimentConfig:
     learner_overrides: tuple[str, ...] = ()
     """Extra ``--set KEY=VALUE`` for every run (changes the tag: a different experiment)."""
     variants: tuple[Method, ...] = ()
-    """Ablations trained beside the paper's two methods (the tag stays: runs are shared)."""
+    """Ablations trained beside the methods (the tag stays: runs are shared)."""
+    base_methods: tuple[Method, ...] = DEFAULT_METHODS
+    """Which of :data:`DEFAULT_METHODS` to train (ddpg always: the others are measured
+    against its plateau)."""
     status_every_s: float = 15.0
 
     @property
     def methods(self) -> tuple[Method, ...]:
-        return PAPER_METHODS + self.variants
+        return self.base_methods + self.variants
 
     @property
     def tag(self) -> str:
@@ -327,9 +343,13 @@ def collect(pool: Pool, jobs: list[Job]) -> list[RunRecord]:
     for job in jobs:
         run = pool.get_run(job.run_id)
         started = dt.datetime.fromisoformat(run["created_at"])
-        series = pool.metrics(job.run_id, ["reward_mean", "q_mean", "demo_fraction"])
-        evals = []
+        names = ["reward_mean", "q_mean", "demo_fraction", *COLLAPSE_METRICS]
+        series = pool.metrics(job.run_id, names)
+        evals, served, final = [], None, None
         for ck in pool.checkpoints(job.run_id):
+            if ck["best"]:
+                served = {**(ck["eval_results"] or {}), "step": ck["step"]}
+                final = ck["final_eval"]
             res = ck["eval_results"]
             if not res:
                 continue
@@ -347,6 +367,9 @@ def collect(pool: Pool, jobs: list[Job]) -> list[RunRecord]:
                 status=run["status"],
                 commit=run["config"].get("commit"),
                 demo_fraction=series.get("demo_fraction", []),
+                served=served,
+                final=final,
+                collapse={k: series[k] for k in COLLAPSE_METRICS if k in series},
             )
         )
     return records

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from app.experiment.figures import write_figures
-from app.experiment.report import RunRecord, band, first_collision_free, summarize
+from app.experiment.report import ReportConfig, RunRecord, band, first_collision_free, summarize
 from app.experiment.results_md import render
 
 
@@ -240,3 +240,57 @@ def test_demonstration_share_early_and_over_the_run():
     assert s.demo_share["ddpgfd"] == pytest.approx((0.5, 0.3))
     assert s.demo_share["ddpg"] == (0.0, 0.0)
     assert s.demo_share["fd-x"] == (None, None)  # no metric rows (an older run)
+
+
+def served_runs(separated: bool):
+    """Five seeds of ddpg and td3fd; td3fd reaches early (far apart when ``separated``)."""
+    out = []
+    for seed in range(5):
+        final = {
+            "missions": 100,
+            "noise_on": {"missions": 100, "arrivals": 97, "collisions": 1},
+            "noise_off": {"missions": 100, "arrivals": 99, "collisions": 0},
+        }
+        late = 14_000 + 500 * seed
+        early = 3_000 + 250 * seed if separated else late - 250
+        out.append(RunRecord("ddpg", seed, seed, ramp(late, 5.0), ramp(late, 9.0), evals(20_000)))
+        fd = RunRecord("td3fd", seed, 10 + seed, ramp(early, 6.0), ramp(early, 9.0), evals(5_000))
+        fd.served = {"step": 5_000, "missions": 20, "arrivals": 20, "collisions": 0, "timeouts": 0}
+        fd.final = final
+        out.append(fd)
+    return out
+
+
+def test_across_seeds_medians_intervals_and_served_targets(tmp_path):
+    s = summarize(served_runs(separated=True))
+    assert s.methods[:2] == ["ddpg", "td3fd"] and s.final_missions == 100
+    reach = s.intervals["td3fd"]["reach"]
+    assert reach.n == 5 and reach.low <= reach.median <= reach.high < 5_000
+    assert s.ratio_intervals["td3fd"].high < 0.4
+    assert s.intervals["td3fd"]["final_arrivals"].median == 97
+    assert s.curve_min["ddpg"][0] == pytest.approx(-5.0, abs=0.1)
+    text = render(
+        world="cluttered", mode="quick", command="navcoach experiment", machine="m",
+        measured="now", demos=1000, summary=s, runs=served_runs(True), figures=[],
+        report=ReportConfig(),
+    )  # fmt: skip
+    assert "## Across seeds: median and 95% bootstrap interval" in text
+    reach_row = next(
+        line
+        for line in text.splitlines()
+        if line.startswith("| steps to reach ddpg's plateau (own")
+    )
+    assert "not distinguishable" not in reach_row
+    assert "| td3fd | 5 of 5 | yes |" in text and "| ddpg | 0 of 5 | no |" in text
+    assert "| 5,000: 20 / 0 / 0 | 97/100, 1 / 99/100, 0 |" in text
+    close = summarize(served_runs(separated=False))
+    text = render(
+        world="cluttered", mode="quick", command="c", machine="m", measured="now", demos=1,
+        summary=close, runs=served_runs(False), figures=[], report=ReportConfig(),
+    )  # fmt: skip
+    reach_row = next(
+        line
+        for line in text.splitlines()
+        if line.startswith("| steps to reach ddpg's plateau (own")
+    )
+    assert "not distinguishable" in reach_row
