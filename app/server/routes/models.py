@@ -50,28 +50,18 @@ def _newest(request: Request, world: str | None) -> dict:
 
 
 @router.get("/best", **ACTOR)
+@router.get("/latest", **ACTOR)
 def best_actor(
     request: Request, format: Format = "onnx", world: WorldQuery = None, run_id: RunQuery = None
 ):
-    """Download the best actor (see the card's ``selection``); the card is in ``X-Model-Card``."""
+    """Download the best actor (see the card's ``selection``); the card is in ``X-Model-Card``.
+    ``/latest`` is the same (kept for clients of the old route)."""
     return actor_file(request, _best(request, world, run_id), format)
 
 
 @router.get("/best/card")
-def best_card(request: Request, world: WorldQuery = None, run_id: RunQuery = None) -> dict:
-    return checkpoint_card(request, _best(request, world, run_id))
-
-
-@router.get("/latest", **ACTOR)
-def latest_actor(
-    request: Request, format: Format = "onnx", world: WorldQuery = None, run_id: RunQuery = None
-):
-    """The same as ``/api/models/best`` (kept for clients of the old route)."""
-    return actor_file(request, _best(request, world, run_id), format)
-
-
 @router.get("/latest/card")
-def latest_card(request: Request, world: WorldQuery = None, run_id: RunQuery = None) -> dict:
+def best_card(request: Request, world: WorldQuery = None, run_id: RunQuery = None) -> dict:
     return checkpoint_card(request, _best(request, world, run_id))
 
 
