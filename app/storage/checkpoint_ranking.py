@@ -1,10 +1,15 @@
 """Which checkpoint a user gets: the ranking rule, in one place.
 
 Within a run, checkpoints are ranked by their periodic evaluation (the same seeded missions
-for every checkpoint of every run): fewer collisions first (as a share of the missions), then
-more arrivals, then a higher mean return; a tie goes to the newer checkpoint. A checkpoint
-without an evaluation ranks below every evaluated one, and among those the newest comes first
-(so a run that evaluates nothing still serves its newest actor).
+for every checkpoint of every run) on one score, ``(arrivals - 5 x collisions) / missions``,
+then on mean return; a tie goes to the newer checkpoint. A collision costs five arrivals:
+- a checkpoint that arrives 15 times in 20 with no collision outranks one that arrives 19
+  times with one (the product promises no collisions, as the paper does);
+- yet one that arrives 18 times with 2 collisions outranks one that never collides because
+  it hardly moves (0 arrivals), which a plain "fewest collisions first" rule would serve;
+- the issue's case (15/5, 8/8, 8/12 arrivals/collisions) picks the first.
+A checkpoint without an evaluation ranks below every evaluated one, and among those the newest
+comes first (so a run that evaluates nothing still serves its newest actor).
 
 Across the runs of a world, each run's chosen checkpoint competes. One that has a final
 evaluation (the larger one a finished run gives its chosen checkpoint, with the laser noise
@@ -21,20 +26,24 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+COLLISION_COST = 5
+"""Arrivals one collision costs in the score (see the module docstring)."""
 RULE = (
-    "fewest collisions, then most arrivals (as shares of the evaluation's missions), then "
-    "highest mean return; ties to the newer checkpoint; within a run by the periodic "
-    "evaluation; across runs, checkpoints with a final evaluation (laser noise on) first, "
-    "compared by it"
+    f"highest (arrivals - {COLLISION_COST} x collisions) / missions, then highest mean return; "
+    "ties to the newer checkpoint; within a run by the periodic evaluation; across runs, "
+    "checkpoints with a final evaluation (laser noise on) first, compared by it"
 )
 
 
-def _score(result: dict | None) -> tuple:
+def score(result: dict | None) -> tuple:
     """Bigger is better; ``()`` (no evaluation) sorts below every evaluated checkpoint."""
     if not result or not result.get("missions"):
         return ()
     n = result["missions"]
-    return (-result["collisions"] / n, result["arrivals"] / n, result.get("mean_return", 0.0))
+    return (
+        (result["arrivals"] - COLLISION_COST * result["collisions"]) / n,
+        result.get("mean_return", 0.0),
+    )
 
 
 def _newer(checkpoint: dict) -> tuple:
@@ -51,7 +60,7 @@ def best_in_run(checkpoints: Iterable[dict]) -> dict | None:
     """The run's chosen checkpoint by its periodic evaluations (see the module docstring)."""
     return max(
         checkpoints,
-        key=lambda c: (bool(_score(c["eval_results"])), _score(c["eval_results"]), _newer(c)),
+        key=lambda c: (bool(score(c["eval_results"])), score(c["eval_results"]), _newer(c)),
         default=None,
     )
 
@@ -62,7 +71,7 @@ def best_across_runs(chosen: Iterable[dict]) -> dict | None:
     def key(c: dict) -> tuple:
         final = final_result(c)
         decisive = final if final else c["eval_results"]
-        return (final is not None, bool(_score(decisive)), _score(decisive), _newer(c))
+        return (final is not None, bool(score(decisive)), score(decisive), _newer(c))
 
     return max(chosen, key=key, default=None)
 
@@ -71,7 +80,7 @@ def selection(checkpoint: dict, runs_compared: int) -> dict:
     """What a model card says about why this checkpoint was served."""
     if final_result(checkpoint):
         basis = "its final evaluation (laser noise on)"
-    elif _score(checkpoint["eval_results"]):
+    elif score(checkpoint["eval_results"]):
         basis = "its periodic evaluation"
     else:
         basis = "no evaluation yet: the newest checkpoint"

@@ -154,7 +154,7 @@ def test_finished_run_gives_its_chosen_checkpoint_a_final_evaluation(sqlite_pool
     """With and without laser noise, on seeds of its own, with intervals; the served actor is
     never worse by the ranking rule than any evaluated checkpoint of the run."""
     from app.learner.evaluate import FINAL_EVAL_SEED
-    from app.storage.checkpoint_ranking import _score
+    from app.storage.checkpoint_ranking import score
 
     pool = sqlite_pool
     store_scripted_episode(pool, seed=1)
@@ -163,7 +163,7 @@ def test_finished_run_gives_its_chosen_checkpoint_a_final_evaluation(sqlite_pool
     assert make_trainer(pool, run_id, "td3fd", config, 120, 0, tmp_path).run() == "finished"
     checkpoints = pool.checkpoints(run_id)
     (chosen,) = [c for c in checkpoints if c["best"]]
-    assert all(_score(chosen["eval_results"]) >= _score(c["eval_results"]) for c in checkpoints)
+    assert all(score(chosen["eval_results"]) >= score(c["eval_results"]) for c in checkpoints)
     final = chosen["final_eval"]
     assert final["missions"] == 2 and final["seed"] == FINAL_EVAL_SEED
     for key in ("noise_on", "noise_off"):

@@ -29,18 +29,28 @@ def ck(id_: int, step: int, evaluation=None, final=None, run_id: int = 1) -> dic
     }
 
 
-def test_collisions_first_then_arrivals_then_return_ties_to_the_newer():
+def test_a_collision_costs_five_arrivals_then_return_ties_to_the_newer():
     safe = ck(1, 5_000, result(15, 0))
     reckless = ck(2, 10_000, result(19, 1))
     assert ranking.best_in_run([safe, reckless]) is safe
-    more = ck(3, 15_000, result(16, 0))
+    # the run in the issue: 15/5, 8/8, 8/12 (arrivals/collisions) at 5k, 10k, 15k
+    issue = [ck(3, 5_000, result(15, 5)), ck(4, 10_000, result(8, 8)), ck(5, 15_000, result(8, 12))]
+    assert ranking.best_in_run(issue)["id"] == 3
+    # arriving 18 times with 2 collisions beats hardly moving (no arrival, 1 collision)
+    timid = ck(6, 10_000, result(0, 1))
+    assert ranking.best_in_run([timid, ck(7, 12_500, result(18, 2))])["id"] == 7
+    still = ck(8, 7_500, result(0, 0))
+    assert ranking.best_in_run([still, ck(9, 12_500, result(18, 2))])["id"] == 9
+    more = ck(10, 15_000, result(16, 0))
     assert ranking.best_in_run([safe, reckless, more]) is more
-    richer = ck(4, 2_500, result(16, 0, mean_return=50.0))
+    richer = ck(11, 2_500, result(16, 0, mean_return=50.0))
     assert ranking.best_in_run([more, richer]) is richer
-    tie = ck(5, 20_000, result(16, 0, mean_return=50.0))
+    tie = ck(12, 20_000, result(16, 0, mean_return=50.0))
     assert ranking.best_in_run([richer, tie]) is tie
-    # shares, not counts: 1 collision in 100 missions beats 1 in 20
-    assert ranking.best_in_run([ck(6, 1, result(90, 1, 100)), ck(7, 2, result(18, 1))])["id"] == 6
+    # shares, not counts: 95 arrivals and 1 collision in 100 beat 18 and 1 in 20
+    assert (
+        ranking.best_in_run([ck(13, 1, result(95, 1, 100)), ck(14, 2, result(18, 1))])["id"] == 13
+    )
 
 
 def test_unevaluated_checkpoints_rank_below_evaluated_ones_and_newest_among_themselves():
