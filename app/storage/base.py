@@ -4,14 +4,15 @@ and its writer, and the set of known worlds."""
 from __future__ import annotations
 
 import datetime as dt
+import sqlite3
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 from sqlalchemy import Connection, select
-from sqlalchemy.exc import SQLAlchemyError
+from sqlalchemy.exc import OperationalError, SQLAlchemyError
 
 from app.storage import migrate, validation
-from app.storage.engine import EngineConfig, Writer, make_engine
+from app.storage.engine import EngineConfig, Writer, is_sqlite, make_engine
 from app.storage.models import (
     CheckpointRow,
     EpisodeRow,
@@ -58,6 +59,12 @@ def iso(value: dt.datetime | None) -> str | None:
     return None if value is None else value.isoformat()
 
 
+def first_line(exc: BaseException) -> str:
+    """A database error as one short line (SQLAlchemy appends SQL and a help link)."""
+    cause = getattr(exc, "orig", None) or exc
+    return (str(cause).strip().splitlines() or [type(cause).__name__])[0][:200]
+
+
 def max_len(column) -> int:
     return column.type.length
 
@@ -94,6 +101,43 @@ class PoolBase:
         except SQLAlchemyError:
             return False
         return True
+
+    def write_probe(self, timeout_s: float) -> str | None:
+        """None when the database takes a write now, else why not (for ``/api/health``: a
+        read can succeed while writes wait, e.g. another process holding SQLite's lock).
+
+        Nothing is written: on SQLite it takes the write lock (waiting at most ``timeout_s``)
+        and lets go; on PostgreSQL it asks whether the session could write.
+        """
+        try:
+            if is_sqlite(self.engine):
+                self._probe_sqlite(timeout_s)
+            else:
+                with self.engine.connect() as conn, conn.begin():
+                    conn.exec_driver_sql(f"SET LOCAL statement_timeout = {int(timeout_s * 1000)}")
+                    if conn.exec_driver_sql("SHOW transaction_read_only").scalar() == "on":
+                        return "the database is read-only"
+        except SQLAlchemyError as exc:
+            return f"cannot write: {first_line(exc)}"
+        return None
+
+    def _probe_sqlite(self, timeout_s: float) -> None:
+        raw = self.engine.raw_connection()
+        try:
+            cursor = raw.driver_connection.cursor()
+            cursor.execute(f"PRAGMA busy_timeout={int(timeout_s * 1000)}")
+            try:
+                cursor.execute("BEGIN IMMEDIATE")
+                cursor.execute("ROLLBACK")
+            except sqlite3.Error as exc:
+                raise OperationalError("BEGIN IMMEDIATE", None, exc) from None
+            finally:
+                cursor.execute(
+                    f"PRAGMA busy_timeout={int(self.config.engine.sqlite_busy_timeout_ms)}"
+                )
+                cursor.close()
+        finally:
+            raw.close()
 
     def known_worlds(self) -> frozenset[str]:
         if self._worlds is None:

@@ -35,6 +35,9 @@ class EngineConfig:
     pg_max_overflow: int = 30
     """Enough connections for 30+ writer threads of one process without queueing on the pool."""
     pool_timeout_s: float = 60.0
+    pg_connect_timeout_s: int = 5
+    """A PostgreSQL server that does not answer fails a connection this fast (the writer
+    retries), instead of after the operating system's TCP timeout."""
     append_lock_key: int = 0x6E6176_636F6163
     """PostgreSQL advisory lock id that orders transition inserts (any fixed 64-bit number)."""
 
@@ -61,7 +64,11 @@ def make_engine(url: str, config: EngineConfig | None = None) -> Engine:
     if parsed.get_backend_name() == "postgresql":
         if parsed.drivername == "postgresql":  # no driver named: use the installed psycopg 3
             parsed = parsed.set(drivername="postgresql+psycopg")
-        kwargs = {"pool_size": config.pg_pool_size, "max_overflow": config.pg_max_overflow}
+        kwargs = {
+            "pool_size": config.pg_pool_size,
+            "max_overflow": config.pg_max_overflow,
+            "connect_args": {"connect_timeout": config.pg_connect_timeout_s},
+        }
     return create_engine(parsed, pool_pre_ping=True, pool_timeout=config.pool_timeout_s, **kwargs)
 
 

@@ -34,7 +34,11 @@ SOURCES = ("human", "scripted", "agent", "eval")
 """Who produced an episode: a player, the scripted demonstrator, self-play, or an evaluation."""
 DEMO_SOURCES = ("human", "scripted")
 """Sources whose steps the learner keeps as permanent demonstrations."""
-OUTCOMES = ("arrived", "collided", "timeout", "aborted")
+OUTCOMES = ("arrived", "collided", "timeout", "aborted", "truncated")
+"""How an episode ended; ``truncated``: its steps stop before a gap that can no longer be
+filled (steps lost in storage), and its last stored step is flagged truncated."""
+KEY_MAX = 32
+"""Longest episode key (the server's writer uses 32 hex digits)."""
 RUN_STATUSES = ("starting", "running", "finished", "stopped", "failed")
 
 # Row ids of the transition table are the tailing watermark, so they must be 64-bit on
@@ -110,6 +114,9 @@ class EpisodeRow(Base):
     """Sum of the stored rewards, kept in step with every appended batch."""
     steps: Mapped[int] = mapped_column(Integer, default=0)
     """Number of stored transitions; also the next step index."""
+    key: Mapped[str | None] = mapped_column(String(KEY_MAX), unique=True)
+    """The writer's own name for the episode: a retried start whose acknowledgement was lost
+    (a connection cut after the commit) finds this row instead of opening a second one."""
     writer: Mapped[str | None] = mapped_column(String(200))
     """``host:pid:session`` of the process that opened it: tells a leftover from a live game."""
     started_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))

@@ -28,6 +28,7 @@ from app.storage.records import (
     LeaderboardRow,
     Player,
     PoolError,
+    StepGap,
     TransitionBatch,
 )
 from app.storage.runs import RunRecords
@@ -38,6 +39,7 @@ __all__ = [
     "Pool",
     "PoolConfig",
     "PoolError",
+    "StepGap",
     "Player",
     "EpisodeSummary",
     "TransitionBatch",
@@ -116,11 +118,14 @@ class Pool(StatsQueries, RunRecords):
         sim_version: str,
         layout_version: str,
         meta: dict | None = None,
+        key: str | None = None,
     ) -> int:
         """Open an episode; store its steps with ``append_steps``, close it with ``end_episode``.
 
         ``sim_version`` and ``layout_version`` are kept so the episode can be replayed or
-        re-scored later. A ``human`` episode needs the player who plays it.
+        re-scored later. A ``human`` episode needs the player who plays it. ``key`` is the
+        caller's own name for the episode: a start retried with the same key (its first
+        acknowledgement lost) returns the episode already opened instead of a second one.
         """
         source = validation.choice("source", source, SOURCES)
         values = {
@@ -136,6 +141,9 @@ class Pool(StatsQueries, RunRecords):
                 "layout_version", layout_version, max_len=max_len(EPISODES.c.layout_version)
             ),
             "meta": validation.json_object("meta", meta),
+            "key": None
+            if key is None
+            else validation.text("key", key, max_len=max_len(EPISODES.c.key)),
             "outcome": None,
             "total_return": 0.0,
             "steps": 0,
@@ -145,6 +153,10 @@ class Pool(StatsQueries, RunRecords):
         if source == "human" and player_id is None:
             raise PoolError("a human episode needs player_id")
         with self._writer.begin() as conn:
+            if key is not None:
+                found = conn.execute(select(EPISODES.c.id).where(EPISODES.c.key == key)).scalar()
+                if found is not None:
+                    return found
             if player_id is not None:
                 require(conn, PLAYERS, player_id, "player_id")
             if run_id is not None:
@@ -152,19 +164,47 @@ class Pool(StatsQueries, RunRecords):
             return conn.execute(insert(EPISODES).values(**values)).inserted_primary_key[0]
 
     def append_steps(
-        self, episode_id: int, obs, actions, rewards, next_obs, terminated, truncated
+        self,
+        episode_id: int,
+        obs,
+        actions,
+        rewards,
+        next_obs,
+        terminated,
+        truncated,
+        *,
+        first_step: int | None = None,
     ) -> int:
-        """Store N steps of an open episode in one transaction; returns N.
+        """Store N steps of an open episode in one transaction; returns how many were new.
 
-        Shapes: obs and next_obs (N, OBS_DIM), actions (N, ACT_DIM), the rest (N,). Step
-        indices continue from the episode's last stored step. Refused whole (``PoolError``)
-        on a bad shape, NaN or infinity, a terminal step that is not the last, or an episode
-        that is unknown, ended, or already past its terminal step.
+        Shapes: obs and next_obs (N, OBS_DIM), actions (N, ACT_DIM), the rest (N,). With
+        ``first_step`` (the step index the caller gave the batch's first row) the batch must
+        continue the episode: one already stored whole is a retry whose acknowledgement was
+        lost and stores nothing (returns 0); one starting past the stored steps raises
+        ``StepGap``. Without it, step indices continue from the last stored step (for a
+        caller that writes synchronously and stops at its first error). Refused whole
+        (``PoolError``) on a bad shape, NaN or infinity, a terminal step that is not the last,
+        a batch overlapping stored steps, or an episode that is unknown, ended, or already
+        past its terminal step.
         """
         batch = validation.steps(obs, actions, rewards, next_obs, terminated, truncated)
         n, rows = len(batch), encode(batch)
+        if first_step is not None:
+            first_step = validation.integer("first_step", first_step)
         with self._writer.begin(ordered=True) as conn:
-            first_step = _open_episode(conn, episode_id)["steps"]
+            row = _episode_row(conn, episode_id)
+            stored = row["steps"]
+            if first_step is not None and first_step + n <= stored:
+                return 0
+            _refuse_ended(row)
+            if first_step is not None and first_step > stored:
+                raise StepGap(episode_id, first_step, stored)
+            if first_step is not None and first_step < stored:
+                raise PoolError(
+                    f"episode {episode_id} holds steps 0..{stored - 1}; a batch of {n} from "
+                    f"step {first_step} overlaps them"
+                )
+            first_step = stored
             if first_step > 0 and n:
                 _refuse_after_terminal(conn, episode_id, first_step - 1)
             if not n:
@@ -193,18 +233,31 @@ class Pool(StatsQueries, RunRecords):
                 .where(EPISODES.c.id == episode_id)
                 .values(outcome=outcome, ended_at=stamp)
             )
-        return EpisodeSummary(
-            id=episode_id,
-            source=row["source"],
-            world=row["world"],
-            outcome=outcome,
-            return_=float(row["total_return"]),
-            steps=int(row["steps"]),
-            player_id=row["player_id"],
-            run_id=row["run_id"],
-            started_at=utc(row["started_at"]),
-            ended_at=stamp,
-        )
+        return _summary(row, outcome, stamp)
+
+    def truncate_episode(self, episode_id: int) -> EpisodeSummary:
+        """End an open episode whose later steps were lost (see ``StepGap``): its last stored
+        step is flagged truncated (unless it is already terminal) and the outcome is
+        ``truncated``, so no reader mistakes the steps it holds for the whole episode."""
+        stamp = now()
+        with self._writer.begin() as conn:
+            row = _open_episode(conn, episode_id)
+            if row["steps"]:
+                conn.execute(
+                    update(TRANSITIONS)
+                    .where(
+                        TRANSITIONS.c.episode_id == episode_id,
+                        TRANSITIONS.c.step == row["steps"] - 1,
+                        TRANSITIONS.c.terminated.is_(False),
+                    )
+                    .values(truncated=True)
+                )
+            conn.execute(
+                update(EPISODES)
+                .where(EPISODES.c.id == episode_id)
+                .values(outcome="truncated", ended_at=stamp)
+            )
+        return _summary(row, "truncated", stamp)
 
     def abort_open_episodes(
         self, idle_for_s: float | None = None, *, run_id: int | None = None
@@ -308,8 +361,23 @@ def _left_over(
     return writers.is_gone(writers.Writer.parse(writer), idle_s, me, foreign_idle_s)
 
 
-def _open_episode(conn: Connection, episode_id: int):
-    """The episode's row, locked for this transaction; refused when unknown or ended."""
+def _summary(row, outcome: str, ended_at: dt.datetime) -> EpisodeSummary:
+    return EpisodeSummary(
+        id=row["id"],
+        source=row["source"],
+        world=row["world"],
+        outcome=outcome,
+        return_=float(row["total_return"]),
+        steps=int(row["steps"]),
+        player_id=row["player_id"],
+        run_id=row["run_id"],
+        started_at=utc(row["started_at"]),
+        ended_at=ended_at,
+    )
+
+
+def _episode_row(conn: Connection, episode_id: int):
+    """The episode's row, locked for this transaction; refused when unknown."""
     row = (
         conn.execute(select(EPISODES).where(EPISODES.c.id == episode_id).with_for_update())
         .mappings()
@@ -317,8 +385,18 @@ def _open_episode(conn: Connection, episode_id: int):
     )
     if row is None:
         raise PoolError(f"episode {episode_id!r} does not exist")
+    return row
+
+
+def _refuse_ended(row) -> None:
     if row["outcome"] is not None:
-        raise PoolError(f"episode {episode_id} has already ended ({row['outcome']})")
+        raise PoolError(f"episode {row['id']} has already ended ({row['outcome']})")
+
+
+def _open_episode(conn: Connection, episode_id: int):
+    """The episode's row, locked for this transaction; refused when unknown or ended."""
+    row = _episode_row(conn, episode_id)
+    _refuse_ended(row)
     return row
 
 

@@ -15,6 +15,21 @@ class PoolError(ValueError):
     """
 
 
+class StepGap(PoolError):
+    """A batch starts after the episode's stored steps: the steps in between never arrived.
+
+    The caller cannot fill the hole by sending later steps; ``truncate_episode`` ends the
+    episode at its last contiguous step instead.
+    """
+
+    def __init__(self, episode_id: int, first_step: int, stored: int) -> None:
+        super().__init__(
+            f"episode {episode_id} holds steps 0..{stored - 1}; a batch from step {first_step} "
+            "would leave a gap"
+        )
+        self.stored = stored
+
+
 @dataclass(frozen=True)
 class Player:
     id: int

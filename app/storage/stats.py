@@ -12,6 +12,8 @@ from app.storage.records import LeaderboardRow, PoolError
 
 RANKED_OUTCOMES = ("arrived", "collided", "timeout")
 """Outcomes that count on the leaderboard; an aborted episode is not a finished game."""
+CUT_SHORT = ("aborted", "truncated")
+"""Outcomes a player's stats count as aborted: the game did not end on its own."""
 
 
 class StatsQueries(PoolBase):
@@ -116,7 +118,8 @@ class StatsQueries(PoolBase):
         ]
 
     def player_stats(self, player_id: int) -> dict:
-        """A player's totals overall and per world (finished episodes; aborted ones apart)."""
+        """A player's totals overall and per world (finished episodes; aborted and truncated
+        ones apart, as ``aborted``)."""
         player = self.get_player(player_id)
         if player is None:
             raise PoolError(f"player_id {player_id} does not exist")
@@ -126,7 +129,7 @@ class StatsQueries(PoolBase):
                 EPISODES.c.world,
                 func.count().label("episodes"),
                 func.sum(case((EPISODES.c.outcome == "arrived", 1), else_=0)).label("goals"),
-                func.sum(case((EPISODES.c.outcome == "aborted", 1), else_=0)).label("aborted"),
+                func.sum(case((EPISODES.c.outcome.in_(CUT_SHORT), 1), else_=0)).label("aborted"),
                 func.sum(EPISODES.c.steps).label("steps"),
                 func.max(case((finished, EPISODES.c.total_return))).label("best_return"),
             )
