@@ -275,6 +275,16 @@ function showPool(stats) {
   }
 }
 
+// ---- health -------------------------------------------------------------------------
+function showHealth(health) {
+  const line = document.getElementById("health");
+  line.className = health.status === "ok" ? "muted" : "error";
+  line.dataset.status = health.status;
+  line.textContent = health.status === "ok"
+    ? `server health: ok (version ${health.version})`
+    : `server health: ${health.status}: ${health.reason}`;
+}
+
 // ---- loop -------------------------------------------------------------------------
 async function loadWorlds() {
   const { worlds } = await api("/api/leaderboard");
@@ -289,6 +299,7 @@ async function refresh() {
   if (refreshing) return;
   refreshing = true;
   try {
+    showHealth(await api("/api/health"));
     knownRuns = await api("/api/runs");
     if (selected.A === null && knownRuns.length) selected.A = knownRuns[knownRuns.length - 1].id;
     showRuns(knownRuns);

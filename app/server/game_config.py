@@ -39,6 +39,22 @@ class GameServerConfig:
     """Time a new control connection has to send its join message."""
     flush_every_steps: int = 50
     """Steps buffered per session before they are written to the pool mid-episode."""
+    writer_memory_steps: int = 20_000
+    """Queued steps the writer keeps in memory (about 5 MB); beyond, they wait only in the
+    spill file until the database takes writes again."""
+    writer_retry_first_s: float = 0.1
+    """Pause after a failed write before the first retry; it doubles with each failure..."""
+    writer_retry_max_s: float = 5.0
+    """... up to this, so a database that comes back is written to within seconds."""
+    writer_notice_after_s: float = 2.0
+    """A write still waiting after this long (or one that failed) makes the HUD tell the
+    players that their steps are queued."""
+    writer_close_timeout_s: float = 10.0
+    """On shutdown the writer stores what is queued for this long; the rest stays in the
+    spill file for the next start."""
+    spill_replay_timeout_s: float = 120.0
+    """At start-up the spill of a previous process must be stored within this long, or the
+    server refuses to start (the file is kept)."""
     outbox_size: int = 64
     """Messages queued for one client; a client that does not read loses the oldest states."""
     camera_distance: float = 2.2

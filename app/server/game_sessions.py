@@ -25,6 +25,7 @@ import uuid
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -39,6 +40,12 @@ from app.server.game_worlds import WorldError, WorldWorker
 log = logging.getLogger("navcoach.server.sessions")
 
 SEED_RANGE = 2**31 - 1
+STORAGE_DELAYED = {
+    "code": "storage_delayed",
+    "message": "The database is not taking writes right now: your steps are queued and will "
+    "be stored when it is back. Keep playing.",
+}
+STORAGE_CAUGHT_UP = {"code": "storage_ok", "message": "Your queued steps are stored."}
 
 
 class ServerFull(RuntimeError):
@@ -132,6 +139,7 @@ class GameSession:
         self.mission: Mission | None = None
         self.obs: np.ndarray | None = None
         self.closed = False
+        self._storage_delayed = False
 
     # -- called from the websocket handler (event-loop thread) ------------------------------
     def heard(self) -> None:
@@ -280,6 +288,7 @@ class GameSession:
         action, applied = planned.action, planned.applied
         next_obs, reward, terminated, truncated, info = result
         recorder.add(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
+        self._tell_storage_state()
         self.obs = next_obs
         mission.steps += 1
         mission.total_return += float(reward)
@@ -313,6 +322,16 @@ class GameSession:
             mission.outcome = outcome
             self._actor = None
             self._end_recording(outcome)
+
+    def _tell_storage_state(self) -> None:
+        """Tell the player once when the writer falls behind (their steps wait in its queue)
+        and once when it has caught up; the game goes on either way."""
+        delayed = self._writer.delayed()
+        if delayed == self._storage_delayed:
+            return
+        self._storage_delayed = delayed
+        message = STORAGE_DELAYED if delayed else STORAGE_CAUGHT_UP
+        self.emit({"type": "notice", "mode": self.mode, **message})
 
     def _end_recording(self, outcome: str) -> None:
         recorder, self._recorder = self._recorder, None
@@ -475,6 +494,7 @@ class SessionManager:
         self,
         pool,
         *,
+        spill: Path,
         max_players: int,
         sim_version: str,
         env_config: EnvConfig | None = None,
@@ -482,11 +502,12 @@ class SessionManager:
         config: GameServerConfig = GAME,
     ) -> None:
         """``local_env(world)`` builds worlds in this process when ``world_processes`` is 0;
-        worker processes build ``NavEnv(world, env_config)`` themselves."""
+        worker processes build ``NavEnv(world, env_config)`` themselves; ``spill`` is the
+        folder of the step writer's spill files."""
         self.pool = pool
         self.max_players = max_players
         self.config = config
-        self.writer = StepWriter(pool)
+        self.writer = StepWriter(pool, spill, config)
         self.env_config = env_config or EnvConfig()
         self.local_env = local_env or self._local_env
         self._sim_version = sim_version

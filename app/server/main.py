@@ -41,11 +41,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        from app.server.game_recorder import replay_spills
+        from app.server.step_journal import spill_dir
         from app.storage.pool import Pool
 
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         app.state.pool = Pool.from_url(settings.database_url)
         app.state.pool.upgrade()
+        # Steps a killed server had queued are stored before its open episodes are closed.
+        replay_spills(app.state.pool, spill_dir(settings.data_dir))
         # Alone on a SQLite file every open episode is a leftover of a dead process; on a
         # shared PostgreSQL pool another server may be mid-game, so only stale ones go.
         shared = not settings.database_url.startswith("sqlite")

@@ -163,6 +163,11 @@ class Pool(StatsQueries, RunRecords):
                 require(conn, RUNS, run_id, "run_id")
             return conn.execute(insert(EPISODES).values(**values)).inserted_primary_key[0]
 
+    def episode_by_key(self, key: str) -> int | None:
+        """The id of the episode started with ``key``, or None."""
+        with self.engine.connect() as conn:
+            return conn.execute(select(EPISODES.c.id).where(EPISODES.c.key == key)).scalar()
+
     def append_steps(
         self,
         episode_id: int,

@@ -26,6 +26,7 @@ from app.server.game_ai import ActorShelf
 from app.server.game_config import GAME
 from app.server.game_sessions import PlayerInfo, ServerFull, SessionManager, player_standing
 from app.server.pages import WEB_DIR, page, world_names
+from app.server.step_journal import spill_dir
 from app.server.viser_relay import router as relay_router
 from app.server.viser_scene import ViserHub
 
@@ -65,6 +66,7 @@ async def startup(app: FastAPI) -> None:
     sys.setswitchinterval(config.gil_switch_interval_s)
     manager = SessionManager(
         app.state.pool,
+        spill=spill_dir(settings.data_dir),
         max_players=settings.max_players,
         sim_version=SIM_VERSION,
         env_config=ENV_CONFIG,
@@ -113,7 +115,7 @@ def capacity(manager: deps.SessionsDep) -> dict:
         "players": len(manager),
         "max_players": manager.max_players,
         "lanes": [lane.stats() for lane in manager.lanes],
-        "writer": manager.writer.stats.as_dict(),
+        "writer": manager.writer.stats(),
     }
 
 

@@ -1,4 +1,12 @@
-"""``GET /api/health``: liveness plus the database's reachability, for load balancers."""
+"""``GET /api/health``: liveness, and whether the database takes writes, for load balancers
+and the dashboard.
+
+A read-only ping is not enough: another process holding SQLite's write lock, or a
+PostgreSQL server gone mid-game, still answers reads (or answered them a moment ago) while
+every played step waits. So the check also opens a short write transaction and asks the
+game's step writer how far behind it is; either problem makes the status ``degraded``, with
+the reason. The answer is still 200: the server serves and the game goes on.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +16,30 @@ from app import __version__
 
 router = APIRouter(prefix="/api", tags=["health"])
 
+WRITE_PROBE_TIMEOUT_S = 0.5
+"""How long the write probe waits for the database's write lock."""
+
 
 @router.get("/health")
 def health(request: Request) -> dict:
-    return {"status": "ok", "version": __version__, "database": request.app.state.pool.ping()}
+    """``status`` is ``ok`` or ``degraded``; ``reason`` says why when degraded."""
+    state = request.app.state
+    problems = []
+    cannot_write = state.pool.write_probe(WRITE_PROBE_TIMEOUT_S)
+    if cannot_write:
+        problems.append(cannot_write)
+    sessions = getattr(state, "sessions", None)
+    backlog = None if sessions is None else sessions.writer.backlog()
+    if backlog is not None and backlog.delayed(sessions.writer.config.writer_notice_after_s):
+        behind = (
+            f"{backlog.queued_steps} played steps queued, waiting {backlog.oldest_wait_s:.0f} s"
+        )
+        problems.append(behind + (f" ({backlog.last_error})" if backlog.last_error else ""))
+    return {
+        "status": "degraded" if problems else "ok",
+        "version": __version__,
+        "database": state.pool.ping(),
+        "writes": cannot_write is None,
+        "queued_steps": 0 if backlog is None else backlog.queued_steps,
+        "reason": "; ".join(problems) or None,
+    }
