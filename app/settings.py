@@ -23,6 +23,17 @@ class Settings:
     """Operator secret for the dashboard; generated at first start when unset."""
     max_players: int
     """Game sessions one server holds before it refuses the next player."""
+    max_sessions_per_player: int = 2
+    """Games one player token may hold at once; a further join is refused (not a takeover:
+    a leaked or shared token must not be able to close the owner's game)."""
+    max_sessions_per_address: int = 10
+    """Games one client address may hold at once (a classroom behind one NAT shares it)."""
+    players_per_minute: int = 20
+    """New players one client address may create per minute (token bucket, burst as large)."""
+    joins_per_minute: int = 30
+    """Game joins one client address may attempt per minute (token bucket, burst as large)."""
+    max_body_bytes: int = 65_536
+    """Largest HTTP request body; a larger one is answered 413 before it is read."""
 
     @property
     def checkpoint_dir(self) -> Path:
@@ -33,18 +44,25 @@ class Settings:
         env = os.environ if environ is None else environ
         data_dir = Path(env.get(ENV_PREFIX + "DATA_DIR", "data")).expanduser().resolve()
         url = env.get(ENV_PREFIX + "DATABASE_URL") or f"sqlite:///{data_dir / 'navcoach.db'}"
-        raw_max = env.get(ENV_PREFIX + "MAX_PLAYERS", "40")
-        try:
-            max_players = int(raw_max)
-        except ValueError:
-            raise ValueError(
-                f"{ENV_PREFIX}MAX_PLAYERS must be an integer, got {raw_max!r}"
-            ) from None
-        if max_players < 1:
-            raise ValueError(f"{ENV_PREFIX}MAX_PLAYERS must be at least 1, got {max_players}")
         return cls(
             data_dir=data_dir,
             database_url=url,
             operator_token=env.get(ENV_PREFIX + "OPERATOR_TOKEN") or None,
-            max_players=max_players,
+            max_players=_positive_int(env, "MAX_PLAYERS", 40),
+            max_sessions_per_player=_positive_int(env, "MAX_SESSIONS_PER_PLAYER", 2),
+            max_sessions_per_address=_positive_int(env, "MAX_SESSIONS_PER_ADDRESS", 10),
+            players_per_minute=_positive_int(env, "PLAYERS_PER_MINUTE", 20),
+            joins_per_minute=_positive_int(env, "JOINS_PER_MINUTE", 30),
+            max_body_bytes=_positive_int(env, "MAX_BODY_BYTES", 65_536),
         )
+
+
+def _positive_int(env, name: str, default: int) -> int:
+    raw = env.get(ENV_PREFIX + name, str(default))
+    try:
+        value = int(raw)
+    except ValueError:
+        raise ValueError(f"{ENV_PREFIX}{name} must be an integer, got {raw!r}") from None
+    if value < 1:
+        raise ValueError(f"{ENV_PREFIX}{name} must be at least 1, got {value}")
+    return value

@@ -143,15 +143,19 @@ def require_operator(
     request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 ) -> None:
     """FastAPI dependency for operator-only routes."""
-    if credentials is None or not credentials.credentials:
+    check_operator(request.app.state.operator_auth, credentials and credentials.credentials)
+
+
+def check_operator(auth: OperatorAuth, token: str | None) -> None:
+    """Raise the HTTP error for a missing (401), busy (429) or wrong (403) operator token."""
+    if not token:
         raise HTTPException(
             status_code=401,
             detail="operator token required: send 'Authorization: Bearer <token>'",
             headers={"WWW-Authenticate": "Bearer"},
         )
-    auth: OperatorAuth = request.app.state.operator_auth
     try:
-        good = auth.check(credentials.credentials)
+        good = auth.check(token)
     except TooManyAttempts as exc:
         raise HTTPException(
             status_code=429, detail=str(exc), headers={"Retry-After": str(RETRY_AFTER_S)}

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from app.server.game_config import GAME, GameServerConfig
 
 NAME_MAX = 64
+MAX_SEQ = 2**53
+"""Largest input sequence number: what a browser's numbers hold exactly."""
 
 
 class ProtocolError(ValueError):
@@ -64,6 +66,16 @@ COMMANDS = ("stop", "new_mission", "watch_ai")
 DRIVERS = ("human", "scripted")
 
 
+def _shown(value: object) -> str:
+    """A rejected value as a short echo: scalars only (a nested one is named, never
+    formatted, so no container of any depth is walked)."""
+    if isinstance(value, str | bool | float) or value is None:
+        return f"{value!r:.40}"
+    if isinstance(value, int):
+        return f"{value}" if abs(value) < 10**20 else "a very large integer"
+    return f"a JSON {type(value).__name__}"
+
+
 def _reject_constant(name: str) -> float:
     raise ProtocolError(f"non-finite number {name} is not allowed")
 
@@ -71,8 +83,11 @@ def _reject_constant(name: str) -> float:
 def _number(data: dict, key: str, default: float | None = None) -> float:
     value = data.get(key, default)
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ProtocolError(f"field {key!r} must be a number, got {value!r:.40}")
-    value = float(value)
+        raise ProtocolError(f"field {key!r} must be a number, got {_shown(value)}")
+    try:
+        value = float(value)
+    except OverflowError:  # an integer beyond float's range, e.g. 10**400
+        raise ProtocolError(f"field {key!r} must be finite, got an integer too large") from None
     if not math.isfinite(value):
         raise ProtocolError(f"field {key!r} must be finite, got {value!r}")
     return value
@@ -98,15 +113,19 @@ def parse(raw: str | bytes | None, config: GameServerConfig = GAME) -> Message:
         raise ProtocolError(f"message larger than {config.max_message_bytes} bytes")
     try:
         data = json.loads(raw, parse_constant=_reject_constant)
+    except ProtocolError:
+        raise
     except json.JSONDecodeError as exc:
         raise ProtocolError(f"invalid JSON: {exc.msg}") from None
+    except (ValueError, RecursionError) as exc:  # digits beyond int's limit; deep nesting
+        raise ProtocolError(f"invalid JSON: {type(exc).__name__}") from None
     if not isinstance(data, dict):
         raise ProtocolError("a message must be a JSON object")
     kind = data.get("type")
     if kind == "input":
         seq = data.get("seq", 0)
-        if isinstance(seq, bool) or not isinstance(seq, int):
-            raise ProtocolError(f"field 'seq' must be an integer, got {seq!r:.40}")
+        if isinstance(seq, bool) or not isinstance(seq, int) or abs(seq) > MAX_SEQ:
+            raise ProtocolError(f"field 'seq' must be an integer up to 2**53, got {_shown(seq)}")
         return Input(
             v=_clamp(_number(data, "v"), 0.0, 1.0),
             w=_clamp(_number(data, "w"), -1.0, 1.0),
@@ -120,29 +139,35 @@ def parse(raw: str | bytes | None, config: GameServerConfig = GAME) -> Message:
     if kind == "join":
         driver = data.get("driver", "human")
         if driver not in DRIVERS:
-            raise ProtocolError(f"field 'driver' must be one of {DRIVERS}, got {driver!r:.40}")
+            raise ProtocolError(f"field 'driver' must be one of {DRIVERS}, got {_shown(driver)}")
         return Join(
             token=_text(data, "token", 256), world=_text(data, "world", NAME_MAX), driver=driver
         )
-    raise ProtocolError(f"unknown message type {kind!r:.40}")
+    raise ProtocolError(f"unknown message type {_shown(kind)}")
 
 
 class FloodGate:
-    """Sliding one-second window of a connection's messages: beyond ``flood_limit_per_s``
-    frames are dropped, at ``flood_disconnect_per_s`` the connection is closed."""
+    """Sliding one-second windows of a connection's messages: frames beyond
+    ``flood_limit_per_s`` admitted ones are dropped (a steady sender above the rate still gets
+    that many through every second), and at ``flood_disconnect_per_s`` frames of any kind the
+    connection is closed."""
 
     def __init__(self, config: GameServerConfig = GAME, clock=time.monotonic) -> None:
         self._config = config
         self._clock = clock
-        self._times: deque[float] = deque()
+        self._all: deque[float] = deque()
+        self._admitted: deque[float] = deque()
 
     def admit(self) -> bool | None:
         """True: handle the frame; False: drop it; None: disconnect the client."""
         now = self._clock()
-        while self._times and now - self._times[0] >= 1.0:
-            self._times.popleft()
-        self._times.append(now)
-        count = len(self._times)
-        if count >= self._config.flood_disconnect_per_s:
+        for window in (self._all, self._admitted):
+            while window and now - window[0] >= 1.0:
+                window.popleft()
+        self._all.append(now)
+        if len(self._all) >= self._config.flood_disconnect_per_s:
             return None
-        return count <= self._config.flood_limit_per_s
+        if len(self._admitted) >= self._config.flood_limit_per_s:
+            return False
+        self._admitted.append(now)
+        return True

@@ -22,7 +22,7 @@ import secrets
 import threading
 import time
 import uuid
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +50,10 @@ STORAGE_CAUGHT_UP = {"code": "storage_ok", "message": "Your queued steps are sto
 
 class ServerFull(RuntimeError):
     """No capacity for another player; the message is shown to the refused player."""
+
+
+class TooManyGames(RuntimeError):
+    """This player token, or this client address, already holds its share of the games."""
 
 
 class Actor(Protocol):
@@ -496,6 +500,8 @@ class SessionManager:
         *,
         spill: Path,
         max_players: int,
+        max_per_player: int = 2,
+        max_per_address: int = 10,
         sim_version: str,
         env_config: EnvConfig | None = None,
         local_env: Callable[[str], Any] | None = None,
@@ -511,8 +517,14 @@ class SessionManager:
         self.env_config = env_config or EnvConfig()
         self.local_env = local_env or self._local_env
         self._sim_version = sim_version
+        self.max_per_player = max_per_player
+        self.max_per_address = max_per_address
         self._sessions: dict[str, GameSession] = {}
         self._reserved = 0
+        self._seats: dict[str, tuple[int, str]] = {}
+        """Session id -> (player id, client address), for the per-player and per-address
+        counts, which include the games still being built (``_building``)."""
+        self._building: Counter = Counter()
         self._lock = threading.Lock()
         self._rng = np.random.default_rng()
         processes = config.world_processes
@@ -540,18 +552,49 @@ class SessionManager:
     def forget(self, session_id: str) -> None:
         with self._lock:
             self._sessions.pop(session_id, None)
+            self._seats.pop(session_id, None)
+
+    def _count(self, player_id: int, address: str) -> tuple[int, int]:
+        """Games (open or being built) of this player and of this address."""
+        seats = [*self._seats.values(), *self._building.elements()]
+        return (
+            sum(1 for p, _ in seats if p == player_id),
+            sum(1 for _, a in seats if a == address),
+        )
+
+    def _claim(self, player_id: int, address: str) -> None:
+        """Reserve a seat or raise why not (under ``_lock``)."""
+        if len(self._sessions) + self._reserved >= self.max_players:
+            raise ServerFull(
+                f"The server is full: it holds {self.max_players} players at once. "
+                "Please try again in a few minutes."
+            )
+        mine, here = self._count(player_id, address)
+        if mine >= self.max_per_player:
+            raise TooManyGames(
+                f"You already play {mine} games (the most one player may hold at once); "
+                "close another tab to play here."
+            )
+        if here >= self.max_per_address:
+            raise TooManyGames(
+                f"Your address already holds {here} games (the most per address); "
+                "close one to play here."
+            )
+        self._reserved += 1
+        self._building[(player_id, address)] += 1
 
     def open(
-        self, player: PlayerInfo, world: str, send: Callable[[str], None], driver: str = "human"
+        self,
+        player: PlayerInfo,
+        world: str,
+        send: Callable[[str], None],
+        driver: str = "human",
+        address: str = "",
     ) -> GameSession:
-        """Build a world for a new player (blocking: call it from a worker thread)."""
+        """Build a world for a new player (blocking: call it from a worker thread); refused
+        with ``ServerFull`` or ``TooManyGames``."""
         with self._lock:
-            if len(self._sessions) + self._reserved >= self.max_players:
-                raise ServerFull(
-                    f"The server is full: it holds {self.max_players} players at once. "
-                    "Please try again in a few minutes."
-                )
-            self._reserved += 1
+            self._claim(player.id, address)
             lane = min(self.lanes, key=len)
         try:
             session = GameSession(
@@ -567,10 +610,13 @@ class SessionManager:
             session.command("new_mission")
             with self._lock:
                 self._sessions[session.id] = session
+                self._seats[session.id] = (player.id, address)
             lane.add(session)
         finally:
             with self._lock:
                 self._reserved -= 1
+                self._building[(player.id, address)] -= 1
+                self._building += Counter()  # drop the zero count
         return session
 
     def close(self, session: GameSession) -> None:

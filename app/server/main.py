@@ -14,7 +14,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from app import __version__
-from app.server import errors
+from app.server import errors, request_limits
 from app.settings import Settings
 
 ROUTE_MODULES = [
@@ -73,6 +73,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     errors.install(app)
+    request_limits.install(app, settings.max_body_bytes)
     for module in modules:
         app.include_router(module.router)
     return app

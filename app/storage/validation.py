@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,30 @@ def player_name(raw: object) -> str:
     if not name.isprintable():
         raise PoolError(f"name must contain only printable characters, got {name!r}")
     return name
+
+
+def _printable_class() -> str:
+    """Python's printable characters other than the space, as a regex character class body
+    (literal characters in ranges; only the class's own syntax is escaped)."""
+    ranges, start = [], None
+    for code in range(sys.maxunicode + 2):
+        inside = code <= sys.maxunicode and chr(code).isprintable() and code != 0x20
+        if inside and start is None:
+            start = code
+        elif not inside and start is not None:
+            ranges.append((start, code - 1))
+            start = None
+
+    def char(code: int) -> str:
+        return "\\" + chr(code) if chr(code) in "\\]^-[" else chr(code)
+
+    return "".join(char(a) + ("" if a == b else "-" + char(b)) for a, b in ranges)
+
+
+_PRINTABLE = _printable_class()
+NAME_PATTERN = rf"^\s*[{_PRINTABLE}][{_PRINTABLE} ]*\s*$"
+"""What ``player_name`` accepts, as the API's schema states it: printable characters once
+surrounding whitespace is trimmed, at least one of them not a space."""
 
 
 INT64_MAX = 2**63 - 1

@@ -21,11 +21,18 @@ from starlette.websockets import WebSocketDisconnect, WebSocketState
 from app.game import SIM_VERSION
 from app.server import deps
 from app.server import game_protocol as protocol
-from app.server.errors import NotFound
+from app.server.errors import NotFound, error_response
 from app.server.game_ai import ActorShelf
 from app.server.game_config import GAME
-from app.server.game_sessions import PlayerInfo, ServerFull, SessionManager, player_standing
+from app.server.game_sessions import (
+    PlayerInfo,
+    ServerFull,
+    SessionManager,
+    TooManyGames,
+    player_standing,
+)
 from app.server.pages import WEB_DIR, page, world_names
+from app.server.rate_limits import TokenBuckets, client_address, retry_after
 from app.server.step_journal import spill_dir
 from app.server.viser_relay import router as relay_router
 from app.server.viser_scene import ViserHub
@@ -43,6 +50,7 @@ class Close:
 
     POLICY = 1008
     FULL = 1013
+    TOO_MANY_GAMES = 4429
     IDLE = 4408
     UNKNOWN_PLAYER = 4401
     BAD_WORLD = 4400
@@ -64,10 +72,13 @@ async def startup(app: FastAPI) -> None:
     settings = app.state.settings
     config = getattr(app.state, "game_config", GAME)
     sys.setswitchinterval(config.gil_switch_interval_s)
+    app.state.join_buckets = TokenBuckets(settings.joins_per_minute)
     manager = SessionManager(
         app.state.pool,
         spill=spill_dir(settings.data_dir),
         max_players=settings.max_players,
+        max_per_player=settings.max_sessions_per_player,
+        max_per_address=settings.max_sessions_per_address,
         sim_version=SIM_VERSION,
         env_config=ENV_CONFIG,
         local_env=lambda world: _make_env(world),
@@ -145,10 +156,22 @@ async def _refuse(websocket: WebSocket, code: int, error: str, message: str) -> 
         await websocket.close(code=code, reason=error)
 
 
+async def _deny(websocket: WebSocket, wait_s: float) -> None:
+    message = "too many game joins from this address; wait and try again"
+    if "websocket.http.response" in websocket.scope.get("extensions", {}):
+        response = error_response(429, message, {"Retry-After": retry_after(wait_s)})
+        await websocket.send_denial_response(response)
+    else:  # a server without the denial extension: the handshake is refused (403)
+        await websocket.close(code=Close.TOO_MANY_GAMES, reason="rate_limited")
+
+
 async def _join(websocket: WebSocket) -> protocol.Join | None:
     try:
         raw = await asyncio.wait_for(websocket.receive_text(), GAME.join_timeout_s)
         message = protocol.parse(raw)
+    except WebSocketDisconnect:
+        log.debug("a client left before it joined")
+        return None
     except (TimeoutError, protocol.ProtocolError, KeyError) as exc:
         await _refuse(websocket, Close.POLICY, "bad_join", f"expected a join message: {exc}")
         return None
@@ -160,9 +183,15 @@ async def _join(websocket: WebSocket) -> protocol.Join | None:
 
 @router.websocket("/ws/control")
 async def control(websocket: WebSocket) -> None:
-    """One player's game: join, then inputs and commands in, states out."""
-    await websocket.accept()
+    """One player's game: join, then inputs and commands in, states out. An address past
+    ``NAVCOACH_JOINS_PER_MINUTE`` is refused before the handshake: HTTP 429, Retry-After."""
     app = websocket.app
+    address = client_address(websocket)
+    wait = app.state.join_buckets.take(address)
+    if wait:
+        await _deny(websocket, wait)
+        return
+    await websocket.accept()
     join = await _join(websocket)
     if join is None:
         return
@@ -179,10 +208,18 @@ async def control(websocket: WebSocket) -> None:
     manager: SessionManager = app.state.sessions
     try:
         session = await run_in_threadpool(
-            manager.open, PlayerInfo(player.id, player.name), join.world, outbox.send, join.driver
+            manager.open,
+            PlayerInfo(player.id, player.name),
+            join.world,
+            outbox.send,
+            join.driver,
+            address,
         )
     except ServerFull as exc:
         await _refuse(websocket, Close.FULL, "full", str(exc))
+        return
+    except TooManyGames as exc:
+        await _refuse(websocket, Close.TOO_MANY_GAMES, "too_many_games", str(exc))
         return
     sender = None
     try:

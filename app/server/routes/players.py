@@ -5,12 +5,13 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Header
+from fastapi import APIRouter, Depends, FastAPI, Header, HTTPException, Request
 from pydantic import BaseModel, Field
 
 from app.server import deps
 from app.server.errors import NotFound
-from app.storage.validation import NAME_MAX
+from app.server.rate_limits import TokenBuckets, client_address, retry_after
+from app.storage.validation import NAME_MAX, NAME_PATTERN
 
 router = APIRouter(prefix="/api/players", tags=["players"])
 
@@ -18,10 +19,12 @@ TOKEN_HEADER = "X-Player-Token"
 
 
 class NewPlayer(BaseModel):
+    # The pattern is for the schema only: the pool applies the same rule with a clearer
+    # message than "does not match <the pattern>".
     name: str = Field(
         min_length=1,
         max_length=NAME_MAX,
-        pattern=r"\S",
+        json_schema_extra={"pattern": NAME_PATTERN},
         description=f"display name: 1-{NAME_MAX} printable characters once trimmed; shown escaped",
     )
 
@@ -35,7 +38,22 @@ class NewPlayerOut(PlayerOut):
     token: str = Field(description="keep it: the only copy; it identifies the player later")
 
 
-@router.post("", response_model=NewPlayerOut, status_code=201)
+async def startup(app: FastAPI) -> None:
+    app.state.player_buckets = TokenBuckets(app.state.settings.players_per_minute)
+
+
+def _within_rate(request: Request) -> None:
+    """429 when this address created ``NAVCOACH_PLAYERS_PER_MINUTE`` players just now."""
+    wait = request.app.state.player_buckets.take(client_address(request))
+    if wait:
+        raise HTTPException(
+            status_code=429,
+            detail="too many new players from this address; wait and try again",
+            headers={"Retry-After": retry_after(wait)},
+        )
+
+
+@router.post("", response_model=NewPlayerOut, status_code=201, dependencies=[Depends(_within_rate)])
 def create_player(body: NewPlayer, pool: deps.PoolDep) -> NewPlayerOut:
     """A new player with a display name (trimmed; the pool refuses empty or control chars)."""
     player = pool.create_player(body.name)
