@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 import socket
+import subprocess
+import sys
 import threading
 import time
+import urllib.request
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -85,3 +90,39 @@ def ended_episodes(pool, n: int) -> list[dict]:
         return episodes if len(episodes) >= n else None
 
     return wait_for(ended)
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@contextmanager
+def server_process(data_dir: Path, port: int, **env: str):
+    """``navcoach serve`` as its own OS process (to kill it, or to measure its memory);
+    yields (base_url, Popen). Its log goes to ``data_dir/../server-<port>.log``."""
+    log = open(data_dir.parent / f"server-{port}.log", "ab")  # noqa: SIM115
+    environ = {
+        **os.environ,
+        "NAVCOACH_DATA_DIR": str(data_dir),
+        "NAVCOACH_OPERATOR_TOKEN": "test-operator-token",
+        **env,
+    }
+    command = [sys.executable, "-m", "app.cli", "serve", "--port", str(port)]
+    process = subprocess.Popen(command, cwd=ROOT, env=environ, stdout=log, stderr=log)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 2 * START_TIMEOUT_S
+        while True:
+            try:
+                with urllib.request.urlopen(base + "/api/health", timeout=2) as response:
+                    json.loads(response.read())
+                break
+            except OSError:
+                if process.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError("the server process did not start") from None
+                time.sleep(0.2)
+        yield base, process
+    finally:
+        if process.poll() is None:
+            process.terminate()
+            process.wait(timeout=30)
+        log.close()

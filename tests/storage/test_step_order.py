@@ -4,15 +4,13 @@ retried start finds its episode by key, and the write probe tells a locked datab
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
 from app.storage.pool import PoolError, StepGap
-from tests.storage.helpers import make_steps, start
+from tests.storage.helpers import make_steps, sqlite_write_lock, start
 
 
 def test_batches_must_continue_the_episode(pool):
@@ -64,33 +62,14 @@ def test_a_start_retried_with_its_key_finds_the_episode(pool):
         start(pool, key="c" * 33)
 
 
-HOLD_LOCK = """
-import sqlite3, sys, time
-conn = sqlite3.connect(sys.argv[1], isolation_level=None)
-conn.execute("BEGIN IMMEDIATE")
-print("locked", flush=True)
-sys.stdin.readline()
-conn.execute("ROLLBACK")
-"""
-
-
 def test_write_probe_sees_another_process_holding_the_write_lock(pool, db_url):
     assert pool.write_probe(0.5) is None
     if not db_url.startswith("sqlite"):
         return  # PostgreSQL's cut connection is probed in tests/server/test_writes_survive
-    holder = subprocess.Popen(
-        [sys.executable, "-c", HOLD_LOCK, pool.engine.url.database],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        assert holder.stdout.readline().strip() == "locked"
+    with sqlite_write_lock(pool.engine.url.database):
         started = time.monotonic()
         reason = pool.write_probe(0.3)
         assert reason is not None and "locked" in reason
         assert time.monotonic() - started < 2.0
         assert pool.ping()  # reads still work: why a read-only ping is not enough
-    finally:
-        holder.communicate("\n", timeout=10)
     assert pool.write_probe(0.5) is None
