@@ -132,9 +132,10 @@ class GameClient:
     longest_silence: float = 0.0
     """Longest wait between two server messages while holding keys (seconds)."""
 
-    async def connect(self) -> dict:
+    async def connect(self, **options: Any) -> dict:
+        """Open the control websocket and join; ``options`` go to ``websockets.connect``."""
         self.socket = await websockets.connect(
-            ws_url(self.base_url, "/ws/control"), open_timeout=RECV_TIMEOUT_S
+            ws_url(self.base_url, "/ws/control"), open_timeout=RECV_TIMEOUT_S, **options
         )
         await self.send(
             {"type": "join", "token": self.token, "world": self.world, "driver": self.driver}
