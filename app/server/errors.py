@@ -9,6 +9,8 @@ trace and answered with a plain 500 message: no stack trace reaches a client.
 from __future__ import annotations
 
 import logging
+import re
+from dataclasses import dataclass
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -16,7 +18,6 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.routing import Match
 
 log = logging.getLogger(__name__)
 
@@ -63,14 +64,35 @@ async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResp
 
 
 def _allowed_methods(request: Request) -> list[str]:
-    """Every method some route serves on this path (Starlette names only the first route
-    that matched it: GET for /api/runs, although POST is there too)."""
-    methods: set[str] = set()
-    for route in request.app.routes:
-        match, _ = route.matches(request.scope)
-        if match is not Match.NONE:
-            methods |= getattr(route, "methods", None) or set()
-    return sorted(methods)
+    """Every method the spec gives this path (Starlette names only the first route that
+    matched it: GET for /api/runs, although POST is there too)."""
+    path = request.url.path
+    return sorted({op.method for op in operations(request.app) if op.path.match(path)})
+
+
+@dataclass(frozen=True)
+class Operation:
+    path: re.Pattern
+    method: str
+    secured: bool
+    """The operation needs the operator token (its spec names a security scheme)."""
+
+
+def operations(app: FastAPI) -> list[Operation]:
+    """Every operation of the app's OpenAPI spec, with its path as a regex (computed once)."""
+    found = getattr(app.state, "operations", None)
+    if found is None:
+        found = [
+            Operation(
+                re.compile("^" + re.sub(r"\\\{[^}]+\\\}", "[^/]+", re.escape(path)) + "$"),
+                method.upper(),
+                bool(operation.get("security")),
+            )
+            for path, ops in app.openapi().get("paths", {}).items()
+            for method, operation in ops.items()
+        ]
+        app.state.operations = found
+    return found
 
 
 async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:

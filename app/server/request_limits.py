@@ -11,11 +11,10 @@ from __future__ import annotations
 
 from fastapi import FastAPI, HTTPException
 from starlette.concurrency import run_in_threadpool
-from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.server.auth import check_operator, require_operator
-from app.server.errors import error_response
+from app.server.auth import check_operator
+from app.server.errors import error_response, operations
 
 
 def _too_large(max_bytes: int) -> HTTPException:
@@ -48,8 +47,8 @@ class BodyCap:
 
 
 class OperatorFirst:
-    """Runs the operator check of the routes that depend on ``require_operator`` before the
-    route itself (which parses the body first, then solves its dependencies)."""
+    """Runs the operator check of the operations whose spec names the operator token before
+    the route itself (which parses the body first, then solves its dependencies)."""
 
     def __init__(self, app: ASGIApp, fastapi_app: FastAPI) -> None:
         self.app = app
@@ -69,14 +68,11 @@ class OperatorFirst:
         await self.app(scope, receive, send)
 
     def _is_operator_route(self, scope: Scope) -> bool:
-        if self._routes is None:
-            self._routes = [r for r in self._fastapi.routes if _needs_operator(r)]
-        return any(route.matches(scope)[0] is Match.FULL for route in self._routes)
-
-
-def _needs_operator(route) -> bool:
-    dependant = getattr(route, "dependant", None)
-    return dependant is not None and any(d.call is require_operator for d in dependant.dependencies)
+        method, path = scope["method"], scope["path"]
+        return any(
+            op.secured and op.method == method and op.path.match(path)
+            for op in operations(self._fastapi)
+        )
 
 
 async def _send_error(scope: Scope, receive: Receive, send: Send, exc: HTTPException) -> None:

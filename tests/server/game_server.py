@@ -36,6 +36,9 @@ def running_server(
     max_players: int = 8,
     database_url: str | None = None,
     world_processes: int = 0,
+    operator_token: str = "test-operator-token",
+    players_per_minute: int = 20,
+    joins_per_minute: int = 30,
     **game: object,
 ):
     """Yields (base_url, app) while the server runs; shuts it down (lifespan included).
@@ -44,8 +47,10 @@ def running_server(
     settings = Settings(
         data_dir=data_dir,
         database_url=database_url or f"sqlite:///{data_dir / 'navcoach.db'}",
-        operator_token="test-operator-token",
+        operator_token=operator_token,
         max_players=max_players,
+        players_per_minute=players_per_minute,
+        joins_per_minute=joins_per_minute,
     )
     app = create_app(settings)
     app.state.game_config = dataclasses.replace(GAME, world_processes=world_processes, **game)

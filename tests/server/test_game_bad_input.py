@@ -176,3 +176,60 @@ def test_two_players_each_drive_only_their_own_robot(live):
     assert a.welcome["session"] != state_b.get("session", None)
     assert state_b["step"] == 1  # bob's world saw one step, not alice's five
     assert np.hypot(state_b["pose"][0] - start_b[0], state_b["pose"][1] - start_b[1]) < 0.05
+
+
+HUGE = "1" + "0" * 400  # 10**400: beyond float's range
+DEEP = "[" * 100_000 + "]" * 100_000
+BAD_VALUES = [HUGE, "NaN", "1e999", DEEP]
+FIELDS = {
+    "input": ({"type": "input", "v": 0.5, "w": 0, "seq": 1, "t": 1}, ("v", "w", "seq", "t")),
+    "ping": ({"type": "ping", "t": 1}, ("t",)),
+    "any": ({"type": "input", "v": 0.5, "w": 0}, ("type",)),
+}
+
+
+def _with(template: dict, field: str, raw_value: str) -> str:
+    text = json.dumps({**template, field: "@@"})
+    return text.replace('"@@"', raw_value)
+
+
+def test_huge_non_finite_and_deep_values_in_every_field_are_bad_messages(live, capfd):
+    base, _ = live
+
+    async def go():
+        honest = await _joined(base, "honest")
+        for template, fields in FIELDS.values():
+            for field in fields:
+                rogue = await _joined(base, f"rogue-{field}")
+                for value in BAD_VALUES:
+                    await rogue.socket.send(_with(template, field, value))
+                    with pytest.raises(GameRefused, match="bad_message"):
+                        await rogue.expect("pong")
+                await rogue.close()
+        for field in ("token", "world", "driver"):  # the join's own fields: bad_join
+            for value in BAD_VALUES:
+                socket = await websockets.connect(base.replace("http", "ws") + "/ws/control")
+                join = {"type": "join", "token": "t", "world": "cluttered"}
+                await socket.send(_with(join, field, value))
+                assert json.loads(await socket.recv())["code"] == "bad_join"
+                await socket.close()
+        state = await honest.step(1.0, 0.0)  # the others were served all along
+        await honest.close()
+        return state
+
+    assert asyncio.run(go())["type"] == "state"
+    log = capfd.readouterr().err
+    assert "Traceback" not in log and "Exception in ASGI" not in log
+
+
+def test_leaving_during_the_join_logs_no_traceback(live, capfd):
+    base, _ = live
+
+    async def go():
+        for _ in range(5):
+            socket = await websockets.connect(base.replace("http", "ws") + "/ws/control")
+            await socket.close()
+        await asyncio.sleep(0.5)
+
+    asyncio.run(go())
+    assert "Traceback" not in capfd.readouterr().err

@@ -41,7 +41,7 @@ def _health(base: str) -> dict:
 
 
 async def _play_through_outage(base, app, tokens, outage) -> tuple[int, list[str], dict]:
-    """Drive every player from 2 s before ``outage`` (an async context manager) until 3 s
+    """Drive every player from 2 s before ``outage`` (an async context manager) until 10 s
     after it; returns the steps the players saw, the notices and a health answer from
     the middle of the outage."""
     clients = [GameClient(base, token) for token in tokens]
@@ -57,7 +57,7 @@ async def _play_through_outage(base, app, tokens, outage) -> tuple[int, list[str
             seen.update(await asyncio.to_thread(_health, base))
             await asyncio.sleep(seconds - min(10, seconds / 2))
 
-    duration = outage.seconds + 5
+    duration = outage.seconds + 12  # the queue is stored, and the HUD says so, after it
     await asyncio.gather(break_it(), *(drive(c, duration, notices) for c in clients))
     writer = app.state.sessions.writer
     wait_for(lambda: writer.backlog().queued_steps == 0, timeout=60)
