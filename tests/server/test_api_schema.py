@@ -19,7 +19,6 @@ import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
 
-from app.server import supervisor
 from app.storage.pool import Pool
 from tests.server.game_server import running_server
 from tests.server.operate_support import OPERATOR, OPERATOR_TOKEN, record_episode
@@ -48,17 +47,15 @@ def _seeded_server():
     pool.close()
     limits = {"players_per_minute": 10_000, "joins_per_minute": 10_000}
     server = running_server(data, operator_token=OPERATOR_TOKEN, **limits)
-    base, _ = server.__enter__()
+    base, app = server.__enter__()
+    # the supervisor binds its command when it is made: replace it there (patching the module
+    # afterwards changes nothing, and real learners with the examples' step counts ran on)
+    app.state.supervisor.command = exit_at_once
     atexit.register(server.__exit__, None, None, None)
     return base
 
 
 schema = schemathesis.openapi.from_url(_seeded_server() + "/openapi.json")
-
-
-@pytest.fixture(autouse=True)
-def stand_in_learner(monkeypatch):
-    monkeypatch.setattr(supervisor, "learner_command", exit_at_once)
 
 
 @schema.parametrize()
