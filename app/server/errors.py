@@ -9,6 +9,8 @@ trace and answered with a plain 500 message: no stack trace reaches a client.
 from __future__ import annotations
 
 import logging
+import re
+from dataclasses import dataclass
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -55,7 +57,42 @@ def _describe_validation(exc: RequestValidationError) -> str:
 
 
 async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-    return error_response(exc.status_code, str(exc.detail), getattr(exc, "headers", None))
+    headers = getattr(exc, "headers", None)
+    if exc.status_code == 405:
+        headers = {**(headers or {}), "Allow": ", ".join(_allowed_methods(request))}
+    return error_response(exc.status_code, str(exc.detail), headers)
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    """Every method the spec gives this path (Starlette names only the first route that
+    matched it: GET for /api/runs, although POST is there too)."""
+    path = request.url.path
+    return sorted({op.method for op in operations(request.app) if op.path.match(path)})
+
+
+@dataclass(frozen=True)
+class Operation:
+    path: re.Pattern
+    method: str
+    secured: bool
+    """The operation needs the operator token (its spec names a security scheme)."""
+
+
+def operations(app: FastAPI) -> list[Operation]:
+    """Every operation of the app's OpenAPI spec, with its path as a regex (computed once)."""
+    found = getattr(app.state, "operations", None)
+    if found is None:
+        found = [
+            Operation(
+                re.compile("^" + re.sub(r"\\\{[^}]+\\\}", "[^/]+", re.escape(path)) + "$"),
+                method.upper(),
+                bool(operation.get("security")),
+            )
+            for path, ops in app.openapi().get("paths", {}).items()
+            for method, operation in ops.items()
+        ]
+        app.state.operations = found
+    return found
 
 
 async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:

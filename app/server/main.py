@@ -14,7 +14,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from app import __version__
-from app.server import errors
+from app.server import errors, request_limits
 from app.settings import Settings
 
 ROUTE_MODULES = [
@@ -42,11 +42,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        from app.server.game_recorder import replay_spills
+        from app.server.step_journal import spill_dir
         from app.storage.pool import Pool
 
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         app.state.pool = Pool.from_url(settings.database_url)
         app.state.pool.upgrade()
+        # Steps a killed server had queued are stored before its open episodes are closed.
+        replay_spills(app.state.pool, spill_dir(settings.data_dir))
         # Alone on a SQLite file every open episode is a leftover of a dead process; on a
         # shared PostgreSQL pool another server may be mid-game, so only stale ones go.
         shared = not settings.database_url.startswith("sqlite")
@@ -70,6 +74,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     errors.install(app)
+    request_limits.install(app, settings.max_body_bytes)
     for module in modules:
         app.include_router(module.router)
     return app

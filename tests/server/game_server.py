@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 import socket
+import subprocess
+import sys
 import threading
 import time
+import urllib.request
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -31,6 +36,9 @@ def running_server(
     max_players: int = 8,
     database_url: str | None = None,
     world_processes: int = 0,
+    operator_token: str = "test-operator-token",
+    players_per_minute: int = 20,
+    joins_per_minute: int = 30,
     **game: object,
 ):
     """Yields (base_url, app) while the server runs; shuts it down (lifespan included).
@@ -39,8 +47,10 @@ def running_server(
     settings = Settings(
         data_dir=data_dir,
         database_url=database_url or f"sqlite:///{data_dir / 'navcoach.db'}",
-        operator_token="test-operator-token",
+        operator_token=operator_token,
         max_players=max_players,
+        players_per_minute=players_per_minute,
+        joins_per_minute=joins_per_minute,
     )
     app = create_app(settings)
     app.state.game_config = dataclasses.replace(GAME, world_processes=world_processes, **game)
@@ -85,3 +95,39 @@ def ended_episodes(pool, n: int) -> list[dict]:
         return episodes if len(episodes) >= n else None
 
     return wait_for(ended)
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@contextmanager
+def server_process(data_dir: Path, port: int, **env: str):
+    """``navcoach serve`` as its own OS process (to kill it, or to measure its memory);
+    yields (base_url, Popen). Its log goes to ``data_dir/../server-<port>.log``."""
+    log = open(data_dir.parent / f"server-{port}.log", "ab")  # noqa: SIM115
+    environ = {
+        **os.environ,
+        "NAVCOACH_DATA_DIR": str(data_dir),
+        "NAVCOACH_OPERATOR_TOKEN": "test-operator-token",
+        **env,
+    }
+    command = [sys.executable, "-m", "app.cli", "serve", "--port", str(port)]
+    process = subprocess.Popen(command, cwd=ROOT, env=environ, stdout=log, stderr=log)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 2 * START_TIMEOUT_S
+        while True:
+            try:
+                with urllib.request.urlopen(base + "/api/health", timeout=2) as response:
+                    json.loads(response.read())
+                break
+            except OSError:
+                if process.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError("the server process did not start") from None
+                time.sleep(0.2)
+        yield base, process
+    finally:
+        if process.poll() is None:
+            process.terminate()
+            process.wait(timeout=30)
+        log.close()
