@@ -3,8 +3,8 @@ after a lost acknowledgement finds its row), and an episode whose steps stop at 
 no longer be filled ends as ``truncated``.
 
 Revision ID: 5c1d7a2e9f40
-Revises: eb987feabb2c
-Create Date: 2026-12-20 10:00:00.000000
+Revises: c4f1a9d2e7b3
+Create Date: 2026-12-15 01:30:00.000000
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision = "5c1d7a2e9f40"
-down_revision = "eb987feabb2c"
+down_revision = "c4f1a9d2e7b3"
 branch_labels = None
 depends_on = None
 
