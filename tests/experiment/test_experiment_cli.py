@@ -18,7 +18,7 @@ def test_tiny_experiment_writes_results_and_resumes(tmp_path):
     argv = [
         sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered",
         "--seeds", "1", "--steps", "400", "--eval-every", "200", "--demos", "150",
-        "--jobs", "2", "--data-dir", str(data), "--out", str(out),
+        "--jobs", "2", "--data-dir", str(data), "--out", str(out), "--methods", "ddpg,ddpgfd",
         "--set", "hidden=32", "--set", "batch_size=32", "--set", "learning_starts=100",
         "--set", "eval_missions=2", "--set", "heartbeat_s=0.5", "--set", "final_eval_missions=2",
     ]  # fmt: skip
@@ -27,7 +27,11 @@ def test_tiny_experiment_writes_results_and_resumes(tmp_path):
     text = (out / "cluttered.md").read_text()
     assert "| steps to reach ddpg's plateau" in text
     assert "Runs trained at: commit " in text and "did not record" not in text
-    assert all((out / f"cluttered_{k}.png").stat().st_size > 5_000 for k in ("reward", "q"))
+    assert all(
+        (out / f"cluttered_{k}.png").stat().st_size > 5_000 for k in ("reward", "q", "early")
+    )
+    assert "## Across seeds: median and 95% bootstrap interval" in text
+    assert "served checkpoint, final evaluation (laser noise on): arrivals" in text
 
     pool = Pool.from_url(f"sqlite:///{data / 'navcoach.db'}")
     try:
@@ -81,6 +85,19 @@ def test_unknown_world_is_refused(tmp_path):
     assert "--world must be one of" in result.stderr
 
 
+@pytest.mark.parametrize(
+    ("methods", "message"),
+    [("td3fd", "--methods must include ddpg"), ("ddpg,td4", "td4 unknown; choose from")],
+)
+def test_bad_methods_are_refused_with_the_valid_ones(tmp_path, methods, message):
+    result = subprocess.run(
+        [sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered",
+         "--methods", methods, "--data-dir", str(tmp_path)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 2 and message in result.stderr, result.stderr
+
+
 @pytest.mark.slow
 def test_sigterm_stops_the_learners_with_a_checkpoint(tmp_path):
     import signal
@@ -93,6 +110,7 @@ def test_sigterm_stops_the_learners_with_a_checkpoint(tmp_path):
         sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered",
         "--seeds", "1", "--steps", "100000", "--eval-every", "100000", "--demos", "100",
         "--jobs", "2", "--data-dir", str(data), "--out", str(tmp_path / "results"),
+        "--methods", "ddpg,ddpgfd",
         "--set", "hidden=16", "--set", "batch_size=16", "--set", "learning_starts=50",
         "--set", "heartbeat_s=0.5",
     ]  # fmt: skip
