@@ -19,6 +19,9 @@ const DASH = {
       metrics: ["eval_arrivals", "eval_collisions"], labels: ["arrivals", "collisions"],
       windowed: false },
     { title: "Episode return (self-play)", metrics: ["episode_return"], windowed: false },
+    // early saturation (the actor copying the demonstrations' full speed) came before the
+    // demonstration methods' early collapse in docs/results/
+    { title: "Share of actor outputs at a bound", metrics: ["actor_saturation"], windowed: false },
     { title: "Throughput", metrics: ["env_steps_per_s", "updates_per_s"],
       labels: ["env steps/s", "updates/s"], windowed: false },
   ],

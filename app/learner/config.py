@@ -47,6 +47,13 @@ class LearnerConfig:
     """Gradient steps per environment step (released code: one every 5 steps)."""
     learning_starts: int = 1000
     """Transitions the buffer must hold before the first gradient step."""
+    warmup_self_play_steps: int = 0
+    """Self-play steps before the first gradient step, however many demonstrations the buffer
+    already holds. With demonstrations, ``learning_starts`` is met at step 0: the critic then
+    learns from successful drives only, rates driving fast everywhere, and the actor copies
+    the demonstrator's full speed before a single collision has been seen (the early dip in
+    docs/results/). ddpg waits ``learning_starts`` own steps anyway; 0 keeps the paper's
+    method."""
     update_precision: str = "float32"
     """Precision of the update's large (hidden x hidden) matrix products: 'float32', or
     'bfloat16' (both factors rounded to bfloat16, the product accumulated and returned in
@@ -186,6 +193,7 @@ class LearnerConfig:
         non_negative = (
             "updates_per_step",
             "learning_starts",
+            "warmup_self_play_steps",
             "torch_threads",
             "per_alpha",
             "per_lambda",

@@ -282,6 +282,8 @@ class Trainer:
         cfg = self.config
         if len(self.buffer) < max(cfg.learning_starts, cfg.batch_size):
             return
+        if self.env_steps < cfg.warmup_self_play_steps:
+            return
         self.update_credit += cfg.updates_per_step
         while self.update_credit >= 1.0:
             self.update_credit -= 1.0

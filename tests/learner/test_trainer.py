@@ -175,3 +175,30 @@ def test_finished_run_gives_its_chosen_checkpoint_a_final_evaluation(sqlite_pool
     # a restart of the finished run does not evaluate again
     again = make_trainer(pool, run_id, "td3fd", config, 120, 0, tmp_path)
     assert again.run() == "finished" and again.final_evaluation() is None
+
+
+def test_warmup_waits_for_own_steps_however_many_demonstrations(sqlite_pool, tmp_path):
+    from app.game.env import NavEnv
+    from app.learner.trainer import _Window
+
+    pool = sqlite_pool
+    for seed in range(3):
+        store_scripted_episode(pool, seed=seed)
+    config = tiny_config(
+        warmup_self_play_steps=30, updates_per_step=1.0, eval_every=0, checkpoint_every=100
+    )
+    run_id = pool.create_run("cluttered", "ddpgfd", config.to_dict())
+    trainer = make_trainer(pool, run_id, "ddpgfd", config, 50, 0, tmp_path)
+    trainer.resume()
+    assert trainer.buffer.n_demo >= config.learning_starts  # demonstrations alone would start it
+    trainer.env = NavEnv("cluttered", SHORT_ENV)
+    window, first_update = _Window(0.0), None
+    try:
+        while trainer.env_steps < 50:
+            trainer._env_step()
+            trainer._maybe_update(window)
+            if window.updates and first_update is None:
+                first_update = trainer.env_steps
+    finally:
+        trainer.env.close()
+    assert first_update == 30

@@ -21,7 +21,7 @@ TOKEN = "test-operator-token"
 """The operator token of tests.server.game_server.running_server."""
 RUN_TIMEOUT_S = 300
 PAGE_TIMEOUT_MS = 20_000
-CHARTS = 8
+CHARTS = 9
 
 
 def start_run(page, preset: str, steps: int) -> None:
