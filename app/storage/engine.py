@@ -122,6 +122,27 @@ class Writer:
             yield conn
 
     @contextmanager
+    def schema_change(self) -> Iterator[Connection]:
+        """A write transaction for a migration. On SQLite, foreign keys are off for its
+        connection meanwhile (a pragma that only takes effect outside a transaction): a batch
+        migration rebuilds a table by copy, drop and rename, and dropping ``episodes`` while
+        ``transitions`` point at it fails otherwise. The caller checks the keys before commit
+        (:func:`app.storage.migrate.upgrade`)."""
+        if self._lock is None:
+            with self.begin() as conn:
+                yield conn
+            return
+        with self._lock, self.engine.connect() as conn:
+            raw = conn.connection.dbapi_connection
+            raw.execute("PRAGMA foreign_keys=OFF")
+            try:
+                conn.execution_options(**{WRITE_OPTION: True})
+                with conn.begin():
+                    yield conn
+            finally:
+                raw.execute("PRAGMA foreign_keys=ON")
+
+    @contextmanager
     def _transaction(self) -> Iterator[Connection]:
         with self.engine.connect() as conn:
             conn.execution_options(**{WRITE_OPTION: True})

@@ -40,11 +40,15 @@ def head_revision() -> str:
 def upgrade(engine: Engine, revision: str = "head") -> str:
     """Bring the database to ``revision`` in one transaction; returns the revision reached."""
     config = alembic_config()
-    with Writer(engine).begin() as conn:
+    with Writer(engine).schema_change() as conn:
         if conn.dialect.name == "postgresql":
             conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": UPGRADE_LOCK_KEY})
         config.attributes["connection"] = conn
         command.upgrade(config, revision)
+        if conn.dialect.name == "sqlite":  # keys were off during the rebuilds: check them now
+            broken = conn.exec_driver_sql("PRAGMA foreign_key_check").fetchall()
+            if broken:
+                raise RuntimeError(f"the upgrade left rows with broken foreign keys: {broken[:5]}")
     return current_revision(engine) or ""
 
 

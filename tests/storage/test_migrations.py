@@ -69,3 +69,39 @@ def test_servers_starting_together_upgrade_one_at_a_time(db_url):
     for engine in engines:
         engine.dispose()
     assert results == [migrate.head_revision()] * len(engines)
+
+
+def test_a_pool_with_episodes_and_steps_upgrades_through_the_table_rebuilds(db_url):
+    """Upgrading a populated pool (not only an empty one): the episode-keys migration rebuilds
+    ``episodes`` on SQLite, which failed on FOREIGN KEY while ``transitions`` pointed at it."""
+    from sqlalchemy import text
+
+    engine = make_engine(db_url)
+    try:
+        migrate.upgrade(engine, "c4f1a9d2e7b3")
+        with engine.begin() as conn:
+            conn.execute(
+                text(
+                    "INSERT INTO episodes (id, source, world, sim_version, layout_version, "
+                    "total_return, steps, started_at) VALUES (1, 'scripted', 'cluttered', 's', "
+                    "'l', 0.0, 2, CURRENT_TIMESTAMP)"
+                )
+            )
+            for step in range(2):
+                conn.execute(
+                    text(
+                        "INSERT INTO transitions (episode_id, step, obs, action, reward, "
+                        "next_obs, terminated, truncated) VALUES (1, :step, :b, :b, 1.0, :b, "
+                        "false, false)"
+                    ),
+                    {"step": step, "b": b"\x00" * 8},
+                )
+        assert migrate.upgrade(engine) == migrate.head_revision()
+        with engine.connect() as conn:
+            assert conn.execute(text("SELECT count(*) FROM transitions")).scalar() == 2
+            assert conn.execute(text("SELECT steps FROM episodes WHERE id = 1")).scalar() == 2
+            if engine.dialect.name == "sqlite":  # the keys are on again for this connection
+                assert conn.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
+        assert migrate.pending_diff(engine) == []
+    finally:
+        engine.dispose()
