@@ -48,8 +48,15 @@ def test_a_supervised_run_finishes_with_metrics_and_checkpoints(api):
     checkpoints = api.get(f"/api/runs/{run_id}/checkpoints").json()
     assert [c["step"] for c in checkpoints] == [200, 400]
     assert all(c["eval_results"]["missions"] == 2 for c in checkpoints)
+    (best,) = [c for c in checkpoints if c["best"]]
     card = api.get("/api/models/latest/card?world=cluttered").json()
-    assert (card["run_id"], card["steps"]) == (run_id, 400)
+    assert (card["run_id"], card["checkpoint_id"]) == (
+        run_id,
+        best["id"],
+    )  # the best, not the newest
+    assert card["final_eval"]["missions"] == 2 and best["final_eval"] == card["final_eval"]
+    newest = api.get("/api/models/newest/card?world=cluttered").json()
+    assert (newest["run_id"], newest["steps"]) == (run_id, 400)
 
 
 def test_a_learner_killed_during_a_run_is_failed_and_the_server_serves_on(api):
