@@ -17,7 +17,7 @@ from pathlib import Path
 MODES = {
     # (seeds, steps, eval_every): quick is about 7 minutes a run with two learners on 2
     # cores; 5 seeds, because at 3 the same command twice moved the steps ratio from 0.36 to
-    # 0.59 (docs/results/README.md, section 3b).
+    # 0.59 (docs/results/history/README.md, section 3b).
     "quick": (5, 25_000, 2_500),
     "full": (5, 80_000, 5_000),
 }

@@ -2,7 +2,7 @@
 methods are not distinguishable.
 
 At 3 seeds the same command twice moved ddpgfd's steps ratio from 0.36 to 0.59
-(docs/results/README.md, section 3b): a single figure per method cannot tell methods apart.
+(docs/results/history/README.md, section 3b): a single figure per method cannot tell methods apart.
 Each figure here is a median over seeds, with the percentile interval of that median over
 seed resamples (Efron's bootstrap; 10,000 resamples, a fixed generator so a page is
 reproducible). A seed that never got there counts as infinity: the median is then "not
