@@ -507,7 +507,9 @@ class Trainer:
         self.episode = None
         if self.env_steps >= self.total_steps and not self.stop_requested:
             self.final_evaluation()
-        return "finished" if self.env_steps >= self.total_steps else "stopped"
+        # a stop during the final evaluation leaves the run to be resumed, which evaluates
+        done = self.env_steps >= self.total_steps and not self.stop_requested
+        return "finished" if done else "stopped"
 
     def _eval_due(self) -> bool:
         """True when a multiple of ``eval_every`` was passed since the last checkpoint."""

@@ -177,6 +177,28 @@ def test_finished_run_gives_its_chosen_checkpoint_a_final_evaluation(sqlite_pool
     assert again.run() == "finished" and again.final_evaluation() is None
 
 
+def test_a_stop_during_the_final_evaluation_leaves_it_to_the_resume(
+    sqlite_pool, tmp_path, monkeypatch
+):
+    pool = sqlite_pool
+    config = tiny_config("ddpg", eval_every=40, checkpoint_every=40, eval_missions=1)
+    run_id = pool.create_run("cluttered", "ddpg", config.to_dict())
+    trainer = make_trainer(pool, run_id, "ddpg", config, 80, 0, tmp_path)
+    heartbeat = pool.heartbeat
+
+    def stop_once_evaluating(*args, message=None, **kwargs):
+        if message and message.startswith("final evaluation"):
+            trainer.stop_requested = True  # as SIGTERM does
+        heartbeat(*args, message=message, **kwargs)
+
+    monkeypatch.setattr(pool, "heartbeat", stop_once_evaluating)
+    assert trainer.run() == "stopped"
+    assert not any(c["final_eval"] for c in pool.checkpoints(run_id))
+    monkeypatch.setattr(pool, "heartbeat", heartbeat)
+    assert make_trainer(pool, run_id, "ddpg", config, 80, 0, tmp_path).run() == "finished"
+    assert [c["final_eval"] is not None for c in pool.checkpoints(run_id)].count(True) == 1
+
+
 def test_warmup_waits_for_own_steps_however_many_demonstrations(sqlite_pool, tmp_path):
     from app.game.env import NavEnv
     from app.learner.trainer import _Window
