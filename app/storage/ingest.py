@@ -17,6 +17,7 @@ from app.storage.validation import Steps
 
 COLUMNS = (
     "episode_id", "step", "obs", "action", "reward", "next_obs", "terminated", "truncated",
+    "pose", "reward_terms",
 )  # fmt: skip
 
 
@@ -30,6 +31,8 @@ class Encoded:
     next_obs: list[bytes]
     terminated: list[bool]
     truncated: list[bool]
+    poses: list[bytes | None]
+    reward_terms: list[bytes | None]
 
     def __len__(self) -> int:
         return len(self.rewards)
@@ -43,10 +46,15 @@ def encode(batch: Steps) -> Encoded:
         next_obs=_row_bytes(batch.next_obs),
         terminated=batch.terminated.tolist(),
         truncated=batch.truncated.tolist(),
+        poses=_row_bytes(batch.poses, len(batch)),
+        reward_terms=_row_bytes(batch.reward_terms, len(batch)),
     )
 
 
-def _row_bytes(array) -> list[bytes]:
+def _row_bytes(array, n: int | None = None) -> list:
+    """Each row's bytes; ``n`` NULLs for an optional column that was not given."""
+    if array is None:
+        return [None] * (n or 0)
     blob, width = array.tobytes(), array.shape[1] * array.itemsize
     return [blob[i : i + width] for i in range(0, len(blob), width)]
 
@@ -57,6 +65,7 @@ def insert_transitions(conn: Connection, episode_id: int, first_step: int, rows:
         [episode_id] * len(rows),
         range(first_step, first_step + len(rows)),
         rows.obs, rows.actions, rows.rewards, rows.next_obs, rows.terminated, rows.truncated,
+        rows.poses, rows.reward_terms,
         strict=True,
     )  # fmt: skip
     if compiled.positional:

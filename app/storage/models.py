@@ -133,6 +133,12 @@ class TransitionRow(Base):
     next_obs: Mapped[bytes] = mapped_column(LargeBinary)
     terminated: Mapped[bool] = mapped_column(Boolean)
     truncated: Mapped[bool] = mapped_column(Boolean)
+    pose: Mapped[bytes | None] = mapped_column(LargeBinary)
+    """float64 (x, y, yaw) of the robot after the step, so a replay shows what happened;
+    NULL where the writer did not record it (self-play, episodes stored before replays)."""
+    reward_terms: Mapped[bytes | None] = mapped_column(LargeBinary)
+    """float32 reward terms of the step in ``app.game.reward.COMPONENTS`` order (their sum
+    is ``reward``), for the mission-end card; NULL where not recorded."""
 
 
 class CheckpointRow(Base):

@@ -25,6 +25,7 @@ from app.storage.ingest import encode, insert_transitions
 from app.storage.models import OUTCOMES, SOURCES
 from app.storage.records import (
     EpisodeSummary,
+    EpisodeTrace,
     LeaderboardRow,
     Player,
     PoolError,
@@ -33,6 +34,7 @@ from app.storage.records import (
 from app.storage.runs import RunRecords
 from app.storage.stats import StatsQueries
 from app.storage.tailing import chunk_query, decode, episode_sources, fetch_rows
+from app.storage.traces import TraceQueries
 
 __all__ = [
     "Pool",
@@ -42,6 +44,7 @@ __all__ = [
     "EpisodeSummary",
     "TransitionBatch",
     "LeaderboardRow",
+    "EpisodeTrace",
 ]
 
 
@@ -49,11 +52,12 @@ def _hash_token(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
-class Pool(StatsQueries, RunRecords):
+class Pool(StatsQueries, RunRecords, TraceQueries):
     """The pool on one database URL (see ``app.settings``: ``NAVCOACH_DATABASE_URL``).
 
     Players, episodes and tailing are here; the dashboard's views are in ``stats.py``, the
-    training runs in ``runs.py``, the engine and lifecycle in ``base.py``.
+    training runs in ``runs.py``, replays and reward terms in ``traces.py``, the engine and
+    lifecycle in ``base.py``.
 
     :param url: any SQLAlchemy URL; a SQLite file (the default) or PostgreSQL to share hosts.
     :param worlds: world names episodes and runs may name; by default ``list_worlds()``.
@@ -152,16 +156,30 @@ class Pool(StatsQueries, RunRecords):
             return conn.execute(insert(EPISODES).values(**values)).inserted_primary_key[0]
 
     def append_steps(
-        self, episode_id: int, obs, actions, rewards, next_obs, terminated, truncated
+        self,
+        episode_id: int,
+        obs,
+        actions,
+        rewards,
+        next_obs,
+        terminated,
+        truncated,
+        *,
+        poses=None,
+        reward_terms=None,
     ) -> int:
         """Store N steps of an open episode in one transaction; returns N.
 
         Shapes: obs and next_obs (N, OBS_DIM), actions (N, ACT_DIM), the rest (N,). Step
-        indices continue from the episode's last stored step. Refused whole (``PoolError``)
-        on a bad shape, NaN or infinity, a terminal step that is not the last, or an episode
-        that is unknown, ended, or already past its terminal step.
+        indices continue from the episode's last stored step. The game also gives ``poses``
+        (N, 3: x, y, yaw after each step, for replays) and ``reward_terms`` (N, one column
+        per ``app.game.reward.COMPONENTS``). Refused whole (``PoolError``) on a bad shape,
+        NaN or infinity, a terminal step that is not the last, or an episode that is
+        unknown, ended, or already past its terminal step.
         """
-        batch = validation.steps(obs, actions, rewards, next_obs, terminated, truncated)
+        batch = validation.steps(
+            obs, actions, rewards, next_obs, terminated, truncated, poses, reward_terms
+        )
         n, rows = len(batch), encode(batch)
         with self._writer.begin(ordered=True) as conn:
             first_step = _open_episode(conn, episode_id)["steps"]

@@ -63,6 +63,8 @@ class TransitionBatch:
 class LeaderboardRow:
     rank: int
     player_id: int
+    episode_id: int
+    """The best episode (the one a replay of this row shows)."""
     name: str
     best_return: float
     steps: int
@@ -73,3 +75,18 @@ class LeaderboardRow:
     """Finished episodes in this world (aborted ones not counted)."""
     scripted: bool = False
     """The best episode was driven by the scripted demonstrator, not a person."""
+
+
+@dataclass(frozen=True)
+class EpisodeTrace:
+    """An episode's stored steps in order (arrays of N rows); NaN rows where the writer
+    recorded no pose or reward terms."""
+
+    episode: dict
+    """The episode's record, as ``Pool.get_episode`` gives it."""
+    steps: np.ndarray  # int64[N]
+    actions: np.ndarray  # float32[N, ACT_DIM]
+    rewards: np.ndarray  # float64[N] (stored as float32)
+    next_obs: np.ndarray  # float32[N, OBS_DIM]
+    poses: np.ndarray  # float64[N, 3]: x, y, yaw after each step
+    reward_terms: np.ndarray  # float32[N, len(COMPONENTS)]

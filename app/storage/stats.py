@@ -105,6 +105,7 @@ class StatsQueries(PoolBase):
             LeaderboardRow(
                 rank=rank,
                 player_id=row.player_id,
+                episode_id=int(row.id),
                 name=row.name,
                 best_return=float(row.total_return),
                 steps=int(row.steps),

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.game.layout import ACT_DIM, OBS_DIM
+from app.game.reward import COMPONENTS
 from app.storage.models import NAME_MAX
 from app.storage.records import PoolError
 
@@ -92,13 +93,20 @@ class Steps:
     next_obs: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
+    poses: np.ndarray | None = None
+    """float64 (N, 3) x, y, yaw after each step, or None when not recorded."""
+    reward_terms: np.ndarray | None = None
+    """float32 (N, len(COMPONENTS)), or None when not recorded."""
 
     def __len__(self) -> int:
         return len(self.rewards)
 
 
-def steps(obs, actions, rewards, next_obs, terminated, truncated) -> Steps:
-    """Shapes (N,OBS_DIM) (N,ACT_DIM) (N,) (N,OBS_DIM) (N,) (N,), all finite, flags 0/1."""
+def steps(
+    obs, actions, rewards, next_obs, terminated, truncated, poses=None, reward_terms=None
+) -> Steps:
+    """Shapes (N,OBS_DIM) (N,ACT_DIM) (N,) (N,OBS_DIM) (N,) (N,), all finite, flags 0/1;
+    optional poses (N, 3) and reward terms (N, len(COMPONENTS)), finite too."""
     rewards_arr = _floats("rewards", rewards, ())
     n = len(rewards_arr)
     batch = Steps(
@@ -108,6 +116,12 @@ def steps(obs, actions, rewards, next_obs, terminated, truncated) -> Steps:
         next_obs=_floats("next_obs", next_obs, (OBS_DIM,), n),
         terminated=_flags("terminated", terminated, n),
         truncated=_flags("truncated", truncated, n),
+        poses=None if poses is None else _floats("poses", poses, (3,), n, np.float64),
+        reward_terms=(
+            None
+            if reward_terms is None
+            else _floats("reward_terms", reward_terms, (len(COMPONENTS),), n)
+        ),
     )
     ends = np.flatnonzero(batch.terminated | batch.truncated)
     if len(ends) and ends[0] != n - 1:
@@ -117,7 +131,9 @@ def steps(obs, actions, rewards, next_obs, terminated, truncated) -> Steps:
     return batch
 
 
-def _floats(field: str, value, row_shape: tuple[int, ...], n: int | None = None) -> np.ndarray:
+def _floats(
+    field: str, value, row_shape: tuple[int, ...], n: int | None = None, dtype=np.float32
+) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
@@ -127,13 +143,14 @@ def _floats(field: str, value, row_shape: tuple[int, ...], n: int | None = None)
     want = (arr.shape[0] if n is None else n, *row_shape)
     if arr.shape != want:
         raise PoolError(f"{field} must have shape {want}, got {arr.shape}")
-    # float32 is what is stored: a value finite in float64 but beyond float32 is refused too.
+    # What is stored is ``dtype``: a value finite in float64 but beyond float32 is refused too.
     with np.errstate(over="ignore"):
-        out = arr.astype(np.float32)
+        out = arr.astype(dtype)
     if not np.isfinite(out).all():
         bad = np.argwhere(~np.isfinite(out))[0]
         raise PoolError(
-            f"{field} must be finite (float32), got {arr[tuple(bad)]} at {bad.tolist()}"
+            f"{field} must be finite ({np.dtype(dtype).name}), got {arr[tuple(bad)]} "
+            f"at {bad.tolist()}"
         )
     return np.ascontiguousarray(out)
 
