@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
-from app.game import layout
+from app.game import layout, scene
 from app.game.config import ConfigError, EnvConfig
 from app.game.reward import TIMEOUT, compute_reward
 from app.game.sim import Simulator, StepTimes
@@ -167,42 +167,18 @@ class NavEnv(gym.Env):
 
     def scene_static(self) -> dict[str, Any]:
         """The world as plain data for drawing it without pybullet."""
-        robot, laser = self.config.robot, self.config.laser
-        scene = self.world.to_dict()
-        scene["world"] = scene.pop("name")
-        scene["robot"] = {
-            "footprint": [robot.footprint_length, robot.footprint_width],
-            "wheel_radius": robot.wheel_radius,
-            "wheel_separation": robot.wheel_separation,
-            "sensor_height": laser.sensor_height,
-        }
-        scene["laser"] = {
-            "n_beams": laser.n_beams,
-            "angles": self._sim.laser.angles.tolist(),
-            "range_min": laser.range_min,
-            "range_max": laser.range_max,
-        }
-        return scene
+        return scene.scene_static(self.world, self.config)
 
     def scene_state(self) -> dict[str, Any]:
         """Robot pose, goal and the last laser scan as plain data."""
-        x, y, yaw = self._pose
-        angles = self._sim.laser.angles + yaw
-        z = self.config.laser.sensor_height
-        ends = np.stack(
-            [x + self._ranges * np.cos(angles), y + self._ranges * np.sin(angles)], axis=1
+        return scene.scene_state(
+            self.config,
+            pose=self._pose,
+            goal=self._goal,
+            step=self._steps,
+            ranges=self._ranges,
+            hit=self._hit,
         )
-        return {
-            "pose": [x, y, yaw],
-            "goal": list(self._goal) if self._goal else None,
-            "goal_radius": self.config.reward.goal_radius,
-            "step": self._steps,
-            "rays": {
-                "origin": [[x, y, z]] * layout.N_BEAMS,
-                "end": [[float(ex), float(ey), z] for ex, ey in ends],
-                "hit": self._hit.tolist(),
-            },
-        }
 
     @property
     def start_pose(self) -> tuple[float, float, float]:

@@ -12,16 +12,15 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from app.game.config import ConfigError, EnvConfig
 from app.game.laser import Laser
+from app.game.robot_urdf import ROBOT_URDF
 from app.game.worlds import Obstacle, World
 
-ROBOT_URDF = Path(__file__).with_name("assets") / "robot.urdf"
 WHEEL_JOINTS = ("wheel_left_joint", "wheel_right_joint")
 GRAVITY = -9.81
 URDF_MATCH_TOLERANCE = 1e-6

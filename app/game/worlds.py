@@ -19,12 +19,15 @@ File format (metres, radians; every field is checked and an error names the bad 
                           "yaw": [lo, hi] (default [-pi, pi]), "clearance": m}
     goal                 {"regions": [...], "clearance": m}: goals keep this far from solids
     start_goal_distance  [min, max] straight-line distance between start and goal
+    colors               optional {"ground" | "wall" | "box" | "cylinder" | "sphere": "#rrggbb"}:
+                          how the game draws the world (missing keys take DEFAULT_COLORS)
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,6 +40,15 @@ GRID_STEP = 0.25
 """Spacing (m) of the grid used to prove on load that every region has usable points."""
 SAMPLE_BATCH = 64
 """Candidate starts and goals drawn per rejection-sampling round."""
+DEFAULT_COLORS = {
+    "ground": "#eceef1",
+    "wall": "#5a6270",
+    "box": "#78849a",
+    "cylinder": "#78849a",
+    "sphere": "#78849a",
+}
+"""Drawing colours of a world file that names none."""
+HEX_COLOR = re.compile(r"#[0-9a-fA-F]{6}")
 
 
 class WorldError(ValueError):
@@ -104,6 +116,8 @@ class World:
     goal_regions: tuple[Region, ...]
     goal_clearance: float
     start_goal_distance: tuple[float, float]
+    colors: dict[str, str]
+    """Drawing colours by part (see ``DEFAULT_COLORS``); physics ignores them."""
 
     @property
     def solids(self) -> tuple[Obstacle, ...]:
@@ -155,6 +169,7 @@ class World:
             "walls": [w.to_dict() for w in self.walls],
             "start_regions": [{"x": list(r.x), "y": list(r.y)} for r in self.start_regions],
             "goal_regions": [{"x": list(r.x), "y": list(r.y)} for r in self.goal_regions],
+            "colors": dict(self.colors),
         }
 
 
@@ -208,6 +223,7 @@ def parse_world(data: Any, source: str = "world") -> World:
         goal_regions=p.regions(goal, "goal"),
         goal_clearance=p.number(goal, "clearance", "goal.", minimum=0.0),
         start_goal_distance=distance,
+        colors=p.colors(root.get("colors", {})),
     )
     _check_usable(world, source)
     return world
@@ -338,6 +354,15 @@ class _Fields:
         if not isinstance(items, list) or not items:
             raise self.fail(prefix + ".regions", "must be a non-empty list of regions")
         return tuple(self.region(r, f"{prefix}.regions[{i}]") for i, r in enumerate(items))
+
+    def colors(self, value: Any) -> dict[str, str]:
+        given = self.mapping(value, "colors")
+        for key, color in given.items():
+            if key not in DEFAULT_COLORS:
+                raise self.fail(f"colors.{key}", f"is not one of {list(DEFAULT_COLORS)}")
+            if not isinstance(color, str) or not HEX_COLOR.fullmatch(color):
+                raise self.fail(f"colors.{key}", f"must be a colour like '#a0b1c2', got {color!r}")
+        return {**DEFAULT_COLORS, **given}
 
     def obstacle(self, value: Any, field: str) -> Obstacle:
         obj = self.mapping(value, field)

@@ -45,6 +45,9 @@ class GameServerConfig:
     """Follow camera: metres behind the robot."""
     camera_height: float = 1.6
     """Follow camera: metres above the ground."""
+    camera_look_ahead_m: float = 1.2
+    """Follow camera: it aims this far ahead of the robot, so the view shows more of the
+    way ahead (a goal 4-8 m away sits inside the view, not above it)."""
     camera_refollow_m: float = 0.15
     """Follow camera: re-aim once the robot has moved this far from where it last aimed."""
     camera_refollow_rad: float = 0.2

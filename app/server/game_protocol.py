@@ -5,6 +5,7 @@ Client -> server (JSON text frames, at most ``GameServerConfig.max_message_bytes
   {"type": "input", "v": 0..1, "w": -1..1, "seq": int, "t": float} drive (values clamped)
   {"type": "stop"}            all keys released: the robot halts at once
   {"type": "new_mission"}     start the next episode after one ended (or abandon this one)
+  {"type": "retry"}           the same mission again (same seed)
   {"type": "watch_ai"}        let the latest trained actor drive; any input takes over
   {"type": "ping", "t": float}
 
@@ -49,7 +50,7 @@ class Input:
 
 @dataclass(frozen=True)
 class Command:
-    """A message without payload: stop, new_mission, watch_ai."""
+    """A message without payload: stop, new_mission, retry, watch_ai."""
 
     name: str
 
@@ -60,7 +61,7 @@ class Ping:
 
 
 Message = Join | Input | Command | Ping
-COMMANDS = ("stop", "new_mission", "watch_ai")
+COMMANDS = ("stop", "new_mission", "retry", "watch_ai")
 DRIVERS = ("human", "scripted")
 
 

@@ -108,12 +108,26 @@ class EpisodeRecorder:
         """The stored episode's id (waits for the writer); None before the first step."""
         return None if self._episode is None else self._episode.result(timeout)
 
-    def add(self, obs, action, reward: float, next_obs, terminated: bool, truncated: bool) -> None:
+    def add(
+        self,
+        obs,
+        action,
+        reward: float,
+        next_obs,
+        terminated: bool,
+        truncated: bool,
+        pose,
+        reward_terms,
+    ) -> None:
+        """One step; ``pose`` (x, y, yaw after it) and ``reward_terms`` (in
+        ``COMPONENTS`` order) are stored beside it for replays and the mission-end card."""
         if self._episode is None:
             self._episode = self._writer.submit(
                 self._writer.pool.start_episode, *self._start_args, **self._start_kwargs
             )
-        self._rows.append((obs, action, reward, next_obs, terminated, truncated))
+        self._rows.append(
+            (obs, action, reward, next_obs, terminated, truncated, pose, reward_terms)
+        )
         self.steps += 1
         if len(self._rows) >= self._flush_every:
             self.flush()
@@ -127,7 +141,9 @@ class EpisodeRecorder:
         self._writer.submit(self._append, self._episode, rows)
 
     def _append(self, episode: Future, rows: list[tuple]) -> int:
-        obs, actions, rewards, next_obs, terminated, truncated = zip(*rows, strict=True)
+        obs, actions, rewards, next_obs, terminated, truncated, poses, terms = zip(
+            *rows, strict=True
+        )
         stored = self._writer.pool.append_steps(
             episode.result(),
             np.asarray(obs, dtype=np.float32),
@@ -136,6 +152,8 @@ class EpisodeRecorder:
             np.asarray(next_obs, dtype=np.float32),
             np.asarray(terminated, dtype=bool),
             np.asarray(truncated, dtype=bool),
+            poses=np.asarray(poses, dtype=np.float64),
+            reward_terms=np.asarray(terms, dtype=np.float32),
         )
         with self._writer.stats.lock:
             self._writer.stats.steps_stored += stored

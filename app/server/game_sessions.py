@@ -24,17 +24,19 @@ import time
 import uuid
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 
 from app.game.config import EnvConfig
 from app.game.layout import ACTION_HIGH, ACTION_LOW
+from app.game.reward import COMPONENTS
 from app.server.game_config import GAME, GameServerConfig
 from app.server.game_protocol import Input
 from app.server.game_recorder import EpisodeRecorder, StepWriter
 from app.server.game_worlds import WorldError, WorldWorker
+from app.server.mission_card import mission_card
 
 log = logging.getLogger("navcoach.server.sessions")
 
@@ -73,6 +75,8 @@ class Mission:
     steps: int = 0
     total_return: float = 0.0
     outcome: str | None = None
+    recorders: list[EpisodeRecorder] = field(default_factory=list)
+    """The stored episodes of this mission, in order (the card adds up their terms)."""
 
 
 def _floats(values: Any, digits: int = 5) -> list[float]:
@@ -215,9 +219,12 @@ class GameSession:
         if name == "new_mission":
             self._end_recording("aborted")
             self._new_mission()
+        elif name == "retry" and self.mission is not None:
+            self._end_recording("aborted")
+            self._new_mission(self.mission.seed)
         elif name == "watch_ai":
             if self.mission is not None and self.mission.outcome is not None:
-                self._new_mission()
+                self._new_mission(self.mission.seed)  # the AI drives the mission just played
             actor, notice = payload
             self._switch_driver(actor, notice, now)
         elif name == "close":
@@ -237,7 +244,7 @@ class GameSession:
         mission = self.mission
         assert mission is not None
         meta = {"mission": mission.id, "start_step": mission.steps, "takeover": mission.steps > 0}
-        return EpisodeRecorder(
+        recorder = EpisodeRecorder(
             self._writer,
             source=self.mode,
             world=self.world,
@@ -247,9 +254,12 @@ class GameSession:
             meta=meta,
             flush_every=self._config.flush_every_steps,
         )
+        mission.recorders.append(recorder)
+        return recorder
 
-    def _new_mission(self) -> None:
-        seed = int(self._rng.integers(SEED_RANGE))
+    def _new_mission(self, seed: int | None = None) -> None:
+        """Start a mission: a fresh random one, or the one of ``seed`` again."""
+        seed = int(self._rng.integers(SEED_RANGE)) if seed is None else seed
         self.obs, info = self.env.reset(seed=seed)
         self.mission = Mission(id=uuid.uuid4().hex, seed=seed)
         self._actor = None
@@ -279,7 +289,17 @@ class GameSession:
         assert mission is not None and recorder is not None and obs is not None
         action, applied = planned.action, planned.applied
         next_obs, reward, terminated, truncated, info = result
-        recorder.add(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
+        terms = info["reward_components"]
+        recorder.add(
+            obs,
+            action,
+            float(reward),
+            next_obs,
+            bool(terminated),
+            bool(truncated),
+            info["pose"],
+            [terms[name] for name in COMPONENTS],
+        )
         self.obs = next_obs
         mission.steps += 1
         mission.total_return += float(reward)
@@ -328,18 +348,17 @@ class GameSession:
         recorder.finish(outcome, then=announce)
 
     def _result_message(self, mission: Mission, summary: Any, source: str) -> dict:
-        """Built on the writer thread once the episode is stored, so the rank is current."""
-        pool = self._writer.pool
-        standing = player_standing(pool, self.player.id, self.world)
-        return {
-            "type": "episode_end",
-            "outcome": mission.outcome,
-            "return": round(mission.total_return, 4),
-            "steps": mission.steps,
-            "episode_id": getattr(summary, "id", None),
-            "source": source,
-            **standing,
-        }
+        """Built on the writer thread once the episode is stored, so the rank is current
+        (every earlier episode of the mission is stored by then too)."""
+        return mission_card(
+            self._writer.pool,
+            mission=mission,
+            summary=summary,
+            source=source,
+            episode_ids=[r.episode_id() for r in mission.recorders if r.started],
+            player_id=self.player.id,
+            world=self.world,
+        )
 
     def _close(self) -> None:
         self._end_recording("aborted")
@@ -357,14 +376,6 @@ class GameSession:
             self.send(json.dumps(message))
         except Exception:  # a vanished client must not stop the tick thread
             log.debug("dropping a message for a closed session %s", self.id)
-
-
-def player_standing(pool, player_id: int, world: str) -> dict:
-    """The player's best score and rank on a world's leaderboard (None when unranked)."""
-    for row in pool.leaderboard(world, limit=10_000):
-        if row.player_id == player_id:
-            return {"rank": row.rank, "best": round(float(row.best_return), 4)}
-    return {"rank": None, "best": None}
 
 
 class Lane:

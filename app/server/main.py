@@ -21,6 +21,7 @@ ROUTE_MODULES = [
     "app.server.routes.health",
     "app.server.routes.players",
     "app.server.routes.game",
+    "app.server.routes.replays",
     "app.server.routes.operator",
     "app.server.routes.runs",
     "app.server.routes.models",

@@ -22,6 +22,7 @@ World = Literal[tuple(list_worlds())]  # type: ignore[valid-type]
 RunId = Annotated[int, Path(ge=1, le=MAX_ID, description="a training run's id")]
 CheckpointId = Annotated[int, Path(ge=1, le=MAX_ID, description="a checkpoint's id")]
 PlayerId = Annotated[int, Path(ge=1, le=MAX_ID, description="a player's id")]
+EpisodeId = Annotated[int, Path(ge=1, le=MAX_ID, description="an episode's id")]
 
 
 def _json_integer(value: object) -> object:

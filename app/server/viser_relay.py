@@ -1,7 +1,7 @@
 """Carries viser's page and websocket over the application's own port.
 
 The browser loads ``/play/<session>/`` (viser's single self-contained index.html, shipped in
-the wheel, so nothing comes from a CDN); the viser client derives its websocket URL from the
+the wheel, so nothing comes from a CDN; the session may also be a replay); the viser client derives its websocket URL from the
 page address minus the trailing slash, i.e. ``/play/<session>``, which this module relays
 frame by frame to the loopback viser server, passing the ``viser-v<version>`` subprotocol
 through and naming the session in a header so the view is bound to the right world.
@@ -20,6 +20,7 @@ from fastapi import APIRouter, HTTPException, Request, WebSocket
 from fastapi.responses import HTMLResponse, RedirectResponse
 from starlette.websockets import WebSocketDisconnect
 
+from app.server.pages import WEB_DIR
 from app.server.viser_scene import SESSION_HEADER
 
 router = APIRouter(tags=["game"])
@@ -30,14 +31,21 @@ UPSTREAM_MAX_FRAME = 64 * 2**20
 """viser sends whole meshes in one frame; the relay must not be the narrower pipe."""
 
 
+VIEW_CSS = WEB_DIR / "view.css"
+
+
 @functools.cache
 def client_page() -> str:
-    return CLIENT_INDEX.read_text()
+    """viser's page with ``web/view.css`` inlined: it hides viser's own control panel (its
+    API can only minimize it) and its software-rendering notice (the game page says that
+    itself, in one line)."""
+    style = f"<style>{VIEW_CSS.read_text()}</style>"
+    return CLIENT_INDEX.read_text().replace("</head>", style + "</head>", 1)
 
 
 def _known(request_or_ws, session_id: str) -> bool:
-    sessions = getattr(request_or_ws.app.state, "sessions", None)
-    return sessions is not None and sessions.get(session_id) is not None
+    hub = getattr(request_or_ws.app.state, "viser", None)
+    return hub is not None and hub.knows(session_id)
 
 
 @router.get("/play/{session_id}", include_in_schema=False)

@@ -9,43 +9,34 @@ Everything is drawn through ``ClientHandle.scene``, so a player sees only their 
 
 from __future__ import annotations
 
+import io
 import logging
 import math
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
+import rich
 import viser
 
 from app.server.game_config import GAME, GameServerConfig
+from app.server.viser_world import (
+    band_colors,
+    draw_goal,
+    draw_robot,
+    draw_world,
+    ray_band,
+    yaw_wxyz,
+)
 
 log = logging.getLogger("navcoach.server.viser")
 
 SESSION_HEADER = "X-Navcoach-Session"
 
 
-@dataclass(frozen=True)
-class Palette:
-    ground: tuple[int, int, int] = (236, 238, 241)
-    obstacle: tuple[int, int, int] = (120, 132, 150)
-    wall: tuple[int, int, int] = (90, 98, 112)
-    robot: tuple[int, int, int] = (40, 110, 220)
-    robot_nose: tuple[int, int, int] = (250, 250, 250)
-    goal: tuple[int, int, int] = (225, 30, 30)
-    ray_free: tuple[int, int, int] = (60, 190, 90)
-    ray_hit: tuple[int, int, int] = (240, 140, 20)
-
-
-PALETTE = Palette()
-ROBOT_HEIGHT = 0.19
 RAY_THICKNESS = 0.012
 DRAW_IDLE_S = 0.5
 """The drawing thread sleeps this long at most when no view changed."""
-
-
-def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
-    return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
 
 
 class RobotView:
@@ -63,6 +54,7 @@ class RobotView:
         static: dict,
         mark_dirty: Callable[[RobotView], None],
         config: GameServerConfig = GAME,
+        on_camera: Callable[[dict], None] | None = None,
     ) -> None:
         self.client = client
         self._config = config
@@ -70,61 +62,36 @@ class RobotView:
         self._lock = threading.Lock()
         self._latest: dict | None = None
         self._goal_changed = False
-        self._hits: tuple[bool, ...] = ()
+        self._bands: tuple[int, ...] = ()
         self._anchor: tuple[float, float, float] | None = None
+        self._static = static
         scene = client.scene
         scene.set_up_direction("+z")
-        self._draw_world(scene, static)
-        length, width = (float(v) for v in static["robot"]["footprint"])
-        self._robot = scene.add_frame("/robot", show_axes=False)
-        scene.add_box(
-            "/robot/body",
-            color=PALETTE.robot,
-            dimensions=(length, width, ROBOT_HEIGHT),
-            position=(0.0, 0.0, ROBOT_HEIGHT / 2),
-        )
-        scene.add_box(
-            "/robot/nose",
-            color=PALETTE.robot_nose,
-            dimensions=(length * 0.25, width * 0.5, 0.02),
-            position=(length * 0.35, 0.0, ROBOT_HEIGHT + 0.01),
-        )
-        self._goal = scene.add_icosphere("/goal", radius=0.25, color=PALETTE.goal)
+        draw_world(scene, static)
+        self._robot = draw_robot(scene, float(static["robot"]["wheel_radius"]))
+        self._goal = draw_goal(scene, float(static["danger"]["goal_radius"]))
         self._rays: viser.LineSegmentsHandle | None = None
+        if on_camera is not None:
+            client.camera.on_update(self._camera_update(on_camera))
 
-    def _draw_world(self, scene, static: dict) -> None:
-        (x0, x1), (y0, y1) = static["bounds"]["x"], static["bounds"]["y"]
-        scene.add_grid(
-            "/ground",
-            width=float(x1 - x0),
-            height=float(y1 - y0),
-            position=((x0 + x1) / 2, (y0 + y1) / 2, 0.0),
-            plane_color=PALETTE.ground,
-            plane_opacity=1.0,
-        )
-        solids = [(o, PALETTE.obstacle) for o in static["obstacles"]]
-        solids += [(w, PALETTE.wall) for w in static["walls"]]
-        for index, (solid, color) in enumerate(solids):
-            name = f"/world/solid_{index}"
-            position = tuple(float(x) for x in solid["position"])
-            wxyz = yaw_wxyz(float(solid["yaw"]))
-            shape = solid["shape"]
-            if shape == "box":
-                size = tuple(float(x) for x in solid["size"])
-                scene.add_box(name, color=color, dimensions=size, position=position, wxyz=wxyz)
-            elif shape == "cylinder":
-                scene.add_cylinder(
-                    name,
-                    radius=float(solid["radius"]),
-                    height=float(solid["height"]),
-                    color=color,
-                    position=position,
-                    wxyz=wxyz,
-                )
-            elif shape == "sphere":
-                scene.add_icosphere(
-                    name, radius=float(solid["radius"]), color=color, position=position
-                )
+    @staticmethod
+    def _camera_update(on_camera: Callable[[dict], None]):
+        """Tell the game page where the browser's camera is (it projects the goal with it
+        to decide whether the goal is in view)."""
+
+        async def report(camera: viser.CameraHandle) -> None:
+            on_camera(
+                {
+                    "type": "camera",
+                    "position": [round(float(v), 4) for v in camera.position],
+                    "look_at": [round(float(v), 4) for v in camera.look_at],
+                    "up": [round(float(v), 4) for v in camera.up_direction],
+                    "fov": round(float(camera.fov), 5),
+                    "aspect": round(float(camera.aspect), 5),
+                }
+            )
+
+        return report
 
     def reset(self, state: dict) -> None:
         with self._lock:
@@ -144,35 +111,25 @@ class RobotView:
             return
         if goal_changed:
             goal = state["goal"]
-            self._goal.radius = float(state["goal_radius"])
-            self._goal.position = (float(goal[0]), float(goal[1]), 0.25)
+            self._goal.position = (float(goal[0]), float(goal[1]), 0.0)
         x, y, yaw = (float(v) for v in state["pose"])
         rays = state["rays"]
-        points = np.stack(
-            [np.asarray(rays["origin"], np.float32), np.asarray(rays["end"], np.float32)], axis=1
-        )
-        hits = tuple(rays["hit"])
+        origin, end = np.asarray(rays["origin"], np.float32), np.asarray(rays["end"], np.float32)
+        points = np.stack([origin, end], axis=1)
+        bands = ray_band(np.linalg.norm(end - origin, axis=1), self._static)
         with self.client.atomic():
             self._robot.position = (x, y, 0.0)
             self._robot.wxyz = yaw_wxyz(yaw)
             if self._rays is None:
                 self._rays = self.client.scene.add_line_segments(
-                    "/rays", points=points, colors=self._colors(hits), thickness=RAY_THICKNESS
+                    "/rays", points=points, colors=band_colors(bands), thickness=RAY_THICKNESS
                 )
             else:
                 self._rays.points = points
-                if hits != self._hits:
-                    self._rays.colors = self._colors(hits)
-            self._hits = hits
+                if bands != self._bands:  # colours only when a beam changes band
+                    self._rays.colors = band_colors(bands)
+            self._bands = bands
             self._follow(x, y, yaw, force=goal_changed)
-
-    @staticmethod
-    def _colors(hits: tuple[bool, ...]) -> np.ndarray:
-        return np.where(
-            np.asarray(hits, bool)[:, None, None],
-            np.asarray(PALETTE.ray_hit, np.uint8),
-            np.asarray(PALETTE.ray_free, np.uint8),
-        ).repeat(2, axis=1)
 
     def _follow(self, x: float, y: float, yaw: float, force: bool) -> None:
         """Move the camera behind the robot once it has gone far enough from where the
@@ -187,7 +144,8 @@ class RobotView:
                 return
         self._anchor = (x, y, yaw)
         camera = self.client.camera
-        camera.look_at = (x, y, 0.0)
+        ahead = config.camera_look_ahead_m
+        camera.look_at = (x + ahead * math.cos(yaw), y + ahead * math.sin(yaw), 0.0)
         camera.position = (
             x - config.camera_distance * math.cos(yaw),
             y - config.camera_distance * math.sin(yaw),
@@ -195,14 +153,30 @@ class RobotView:
         )
 
 
+class _ViserConsole(io.TextIOBase):
+    """rich's console (only viser prints with it) as a file that logs each line at DEBUG,
+    marked internal: viser's banner names its loopback port, which no player should open."""
+
+    def write(self, text: str) -> int:
+        for line in text.splitlines():
+            if line.strip(" │╭╮╰╯─╷╵"):
+                log.debug("viser (internal, loopback only): %s", line.strip(" │"))
+        return len(text)
+
+
 class ViserHub:
-    """Owns the loopback viser server and binds each of its clients to a game session."""
+    """Owns the loopback viser server and binds each of its clients to a scene host: a game
+    session or a replay (anything ``lookup`` finds by the id the relay passes, with a
+    ``static_scene``, ``attach_view``/``detach_view`` and an ``emit`` for camera reports)."""
 
     def __init__(self, lookup: Callable[[str], object | None]) -> None:
         self._lookup = lookup
+        rich.reconfigure(file=_ViserConsole())
         self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         self.server.gui.configure_theme(show_logo=False, show_share_button=False)
-        self.server.gui.main_panel.minimize()  # the game page has its own HUD
+        # viser has no call that hides its control panel (1.1.1); minimized here, the page
+        # the relay serves hides what is left (see viser_relay.client_page).
+        self.server.gui.main_panel.minimize()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
         self._views: dict[int, tuple[object, RobotView]] = {}
@@ -212,6 +186,10 @@ class ViserHub:
         self._stopped = threading.Event()
         self._drawer = threading.Thread(target=self._draw_loop, name="navcoach-views", daemon=True)
         self._drawer.start()
+
+    def knows(self, host_id: str) -> bool:
+        """Whether a view may be opened for this id (the relay asks before relaying)."""
+        return self._lookup(host_id) is not None
 
     def _mark_dirty(self, view: RobotView) -> None:
         with self._lock:
@@ -249,7 +227,7 @@ class ViserHub:
         if session is None:
             log.warning("viser client %s has no game session; ignoring it", client.client_id)
             return
-        view = RobotView(client, session.static_scene, self._mark_dirty)
+        view = RobotView(client, session.static_scene, self._mark_dirty, on_camera=session.emit)
         with self._lock:
             self._views[client.client_id] = (session, view)
         session.attach_view(view)

@@ -5,7 +5,7 @@
      spheres of the wheel radius: on flat ground they roll exactly like the real cylinders but
      give one contact point each instead of several, which keeps a physics step cheap.
      Two frictionless casters (front, back) carry the body; the body box stays clear of the
-     ground, and the laser (0.17 m) passes above it. RobotConfig.wheel_radius and
+     ground, and the laser (0.17 m) passes above it. The visuals only draw it. RobotConfig.wheel_radius and
      wheel_separation must match this file; the simulator checks it on load. -->
 <robot name="navcoach_waffle">
   <link name="base_link">
@@ -19,10 +19,38 @@
       <mass value="1.8"/>
       <inertia ixx="0.0162" ixy="0" ixz="0" iyy="0.0140" iyz="0" izz="0.0259"/>
     </inertial>
+    <!-- The look of a TurtleBot3 (visual only; physics uses the collision box below):
+         three plates on a core, a laser puck on top at the laser's height (0.17 m above
+         the ground) and a marker at the front. -->
+    <visual>
+      <origin xyz="0 0 -0.009" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.1405" length="0.008"/></geometry>
+      <material name="plate"><color rgba="0.22 0.23 0.26 1"/></material>
+    </visual>
     <visual>
       <origin xyz="0 0 0.045" rpy="0 0 0"/>
-      <geometry><box size="0.281 0.306 0.12"/></geometry>
-      <material name="body"><color rgba="0.25 0.25 0.28 1"/></material>
+      <geometry><cylinder radius="0.1405" length="0.008"/></geometry>
+      <material name="plate"><color rgba="0.22 0.23 0.26 1"/></material>
+    </visual>
+    <visual>
+      <origin xyz="0 0 0.1" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.1405" length="0.008"/></geometry>
+      <material name="plate"><color rgba="0.22 0.23 0.26 1"/></material>
+    </visual>
+    <visual>
+      <origin xyz="0 0 0.045" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.11" length="0.11"/></geometry>
+      <material name="core"><color rgba="0.12 0.45 0.35 1"/></material>
+    </visual>
+    <visual>
+      <origin xyz="0 0 0.124" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.036" length="0.04"/></geometry>
+      <material name="laser"><color rgba="0.08 0.08 0.09 1"/></material>
+    </visual>
+    <visual>
+      <origin xyz="0.115 0 0.107" rpy="0 0 0"/>
+      <geometry><box size="0.04 0.09 0.008"/></geometry>
+      <material name="front"><color rgba="0.98 0.62 0.1 1"/></material>
     </visual>
     <collision>
       <origin xyz="0 0 0.045" rpy="0 0 0"/>

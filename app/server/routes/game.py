@@ -24,7 +24,8 @@ from app.server import game_protocol as protocol
 from app.server.errors import NotFound
 from app.server.game_ai import ActorShelf
 from app.server.game_config import GAME
-from app.server.game_sessions import PlayerInfo, ServerFull, SessionManager, player_standing
+from app.server.game_sessions import PlayerInfo, ServerFull, SessionManager
+from app.server.mission_card import player_standing
 from app.server.pages import WEB_DIR, page, world_names
 from app.server.viser_relay import router as relay_router
 from app.server.viser_scene import ViserHub
@@ -34,7 +35,13 @@ log = logging.getLogger("navcoach.server.game")
 router = APIRouter(tags=["game"])
 router.include_router(relay_router)
 
-ASSETS = {"game.js": "text/javascript", "game.css": "text/css", "landing.js": "text/javascript"}
+ASSETS = {
+    "game.js": "text/javascript",
+    "game.css": "text/css",
+    "landing.js": "text/javascript",
+    "minimap.js": "text/javascript",
+    "replay.js": "text/javascript",
+}
 
 
 class Close:
@@ -72,7 +79,8 @@ async def startup(app: FastAPI) -> None:
         config=config,
     )
     app.state.sessions = manager
-    app.state.viser = ViserHub(manager.get)
+    # A view shows a game session or a replay (routes/replays.py puts those on app.state).
+    app.state.viser = ViserHub(lambda key: manager.get(key) or app.state.replays.get(key))
     app.state.actors = ActorShelf(app.state.pool)
 
 
@@ -191,6 +199,7 @@ async def control(websocket: WebSocket) -> None:
             "view": f"/play/{session.id}/",
             "player": {"id": player.id, "name": player.name},
             "world": join.world,
+            "scene": session.static_scene,
             "input_timeout_s": GAME.input_timeout_s,
             "max_rate": GAME.flood_limit_per_s,
             **standing,
