@@ -1,6 +1,7 @@
 // The game page: owns the keyboard (viser's camera never sees W/A/S/D or the arrows), sends
 // control messages over /ws/control while keys or pad buttons are held, and draws the HUD
-// from the server's state messages. The 3-D view is viser's client in the iframe.
+// bar, the goal arrow, the minimap and the mission-end card from the server's messages.
+// The 3-D view is viser's client in the iframe.
 "use strict";
 
 const TOKEN_KEY = "navcoach.token";
@@ -13,11 +14,21 @@ const KEYS = {
 const OUTCOME_TEXT = {
   arrived: "Goal reached!", collided: "Crashed into an obstacle", timeout: "Out of time",
 };
+const TERM_TEXT = { // app/game/reward.py: what each term pays for
+  progress: "driving toward the goal",
+  arrival: "reaching the goal",
+  collision: "crashing",
+  proximity: "too close to an obstacle",
+  angular: "turning hard",
+  linear: "standing still or creeping",
+};
 
 const $ = (id) => document.getElementById(id);
 const held = new Set();
-const game = { socket: null, seq: 0, state: null, mission: null, welcome: null, mode: "human" };
-window.navcoach = game; // read by the browser test
+const game = {
+  socket: null, seq: 0, state: null, mission: null, welcome: null, mode: "human", camera: null,
+};
+window.navcoach = game; // read by the browser tests
 
 function send(message) {
   if (game.socket && game.socket.readyState === WebSocket.OPEN) {
@@ -86,7 +97,30 @@ function fmt(x, digits = 2) {
 }
 
 function showStanding(message) {
-  text("hud-best", message.best === null ? "no score yet" : `${fmt(message.best, 1)} / #${message.rank}`);
+  text("hud-best", message.best === null ? "none yet" : `${fmt(message.best, 1)} (#${message.rank})`);
+}
+
+function pose() {
+  return (game.state || game.mission || {}).pose;
+}
+
+/** Arrow and minimap from the newest pose, goal, scan and camera. */
+function drawWayfinding() {
+  const goal = game.mission && game.mission.goal;
+  const view = $("view");
+  Wayfinding.updateArrow($("goal-arrow"), {
+    pose: pose(), goal, camera: game.camera, aspect: view.clientWidth / Math.max(view.clientHeight, 1),
+  });
+  if (game.welcome && game.welcome.scene) {
+    const scene = game.welcome.scene;
+    const obs = (game.state || game.mission || {}).obs;
+    const ranges = obs && obs.slice(0, scene.laser.n_beams).map((r) => r * scene.laser.range_max);
+    Wayfinding.drawMinimap($("minimap"), scene, { pose: pose(), goal, ranges });
+  }
+}
+
+function goalDistance(p, goal) {
+  return Math.hypot(goal[0] - p[0], goal[1] - p[1]);
 }
 
 function onState(state) {
@@ -95,17 +129,12 @@ function onState(state) {
   text("hud-return", fmt(state.return, 1));
   text("hud-steps", state.step);
   text("hud-time", `${fmt(state.time_left, 1)} s`);
-  text("hud-goal", `${fmt(state.goal_distance)} m`);
+  text("hud-goal", `${fmt(state.goal_distance, 1)} m`);
   text("hud-pose", state.pose.map((x) => fmt(x)).join(", "));
   text("hud-mode", state.mode === "agent" ? "AI" : "you");
-  const list = $("hud-components");
-  list.replaceChildren();
-  for (const [name, value] of Object.entries(state.components)) {
-    if (value === 0) continue;
-    const item = document.createElement("li");
-    item.textContent = `${name} ${fmt(value)}`;
-    list.append(item);
-  }
+  const penalties = Object.entries(state.components).filter(([, v]) => v < 0);
+  text("hud-terms", penalties.map(([k, v]) => `${termText(k, v)} ${fmt(v, 0)}`).join(", "));
+  drawWayfinding();
 }
 
 function onMission(mission) {
@@ -115,19 +144,52 @@ function onMission(mission) {
   text("hud-return", "0");
   text("hud-steps", "0");
   text("hud-time", `${fmt(mission.max_steps * mission.control_dt, 1)} s`);
+  text("hud-goal", `${fmt(goalDistance(mission.pose, mission.goal), 1)} m`);
   text("hud-pose", mission.pose.map((x) => fmt(x)).join(", "));
   text("hud-mode", mission.mode === "agent" ? "AI" : "you");
-  text("hud-notice", "Hold W or the arrow keys to drive.");
+  text("hud-terms", "");
+  text("hud-notice", "Drive to the red beacon (hold W or ▲).");
+  drawWayfinding();
+}
+
+function termText(name, points) {
+  return name === "progress" && points < 0 ? "driving away from the goal" : TERM_TEXT[name] || name;
+}
+
+function termRows(terms) {
+  const body = $("result-terms").querySelector("tbody");
+  body.replaceChildren();
+  for (const [name, term] of Object.entries(terms)) {
+    if (term.steps === 0) continue;
+    const row = body.insertRow();
+    row.dataset.term = name;
+    row.insertCell().textContent = termText(name, term.sum);
+    const steps = row.insertCell();
+    steps.className = "num";
+    steps.textContent = term.steps;
+    const points = row.insertCell();
+    points.className = `num ${term.sum < 0 ? "bad" : "good"}`;
+    points.textContent = fmt(term.sum, 1);
+    points.dataset.sum = term.sum;
+  }
 }
 
 function onEnd(end) {
   game.lastEnd = end;
   showStanding(end);
   text("result-title", OUTCOME_TEXT[end.outcome] || end.outcome);
-  const rank = end.rank === null ? "not ranked yet" : `your rank: #${end.rank}`;
   const who = end.source === "agent" ? "The AI drove this one. " : "";
-  text("result-detail", `${who}Return ${fmt(end.return, 1)} in ${end.steps} steps; ` +
-    `best ${fmt(end.best, 1)}, ${rank}.`);
+  text("result-detail", `${who}Return ${fmt(end.return, 1)} in ${end.steps} steps.`);
+  termRows(end.terms);
+  text("result-steps", end.steps);
+  text("result-return", fmt(end.return, 1));
+  text("result-standing", end.rank === null
+    ? "Not on the leaderboard yet."
+    : `Your best on ${game.welcome.world}: ${fmt(end.best, 1)}, rank #${end.rank}.`);
+  text("result-notice", "");
+  const replay = $("result-replay");
+  replay.hidden = end.episode_id === null;
+  replay.href = `/replay?episode=${end.episode_id}`;
   $("result").hidden = false;
   releaseAll();
 }
@@ -144,9 +206,11 @@ function onMessage(event) {
       break;
     case "mission": onMission(message); break;
     case "state": onState(message); break;
+    case "camera": game.camera = message; drawWayfinding(); break;
     case "episode_end": onEnd(message); break;
     case "notice":
       text("hud-notice", message.message);
+      text("result-notice", message.message);
       text("hud-mode", message.mode === "agent" ? "AI" : "you");
       break;
     case "error": text("hud-notice", message.message); game.error = message; break;
@@ -172,6 +236,18 @@ function connect() {
   });
 }
 
+function setupHud() {
+  const toggle = $("hud-toggle");
+  toggle.addEventListener("click", () => {
+    const open = $("hud-details").hidden;
+    $("hud-details").hidden = !open;
+    toggle.setAttribute("aria-expanded", String(open));
+    toggle.textContent = open ? "Less" : "More";
+  });
+  text("hud-hint", Wayfinding.webglHint());
+  window.addEventListener("resize", drawWayfinding);
+}
+
 captureKeys(window);
 $("view").addEventListener("load", () => {
   try {
@@ -183,7 +259,10 @@ $("view").addEventListener("load", () => {
 document.addEventListener("visibilitychange", () => { if (document.hidden) releaseAll(); });
 setInterval(() => { if (held.size) sendControl(); }, RESEND_MS);
 setupPad();
+setupHud();
 $("new-mission").addEventListener("click", () => send({ type: "new_mission" }));
 $("next-mission").addEventListener("click", () => send({ type: "new_mission" }));
+$("retry").addEventListener("click", () => send({ type: "retry" }));
 $("watch-ai").addEventListener("click", () => send({ type: "watch_ai" }));
+$("watch-ai-again").addEventListener("click", () => send({ type: "watch_ai" }));
 connect();

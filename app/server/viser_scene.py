@@ -35,6 +35,8 @@ SESSION_HEADER = "X-Navcoach-Session"
 
 
 RAY_THICKNESS = 0.012
+SETTLE_REPORTS = 3
+"""Camera reports after a client connects that re-aim its camera behind the robot."""
 DRAW_IDLE_S = 0.5
 """The drawing thread sleeps this long at most when no view changed."""
 
@@ -71,15 +73,22 @@ class RobotView:
         self._robot = draw_robot(scene, float(static["robot"]["wheel_radius"]))
         self._goal = draw_goal(scene, float(static["danger"]["goal_radius"]))
         self._rays: viser.LineSegmentsHandle | None = None
-        if on_camera is not None:
-            client.camera.on_update(self._camera_update(on_camera))
+        self._settling = SETTLE_REPORTS
+        client.camera.on_update(self._camera_update(on_camera))
 
-    @staticmethod
-    def _camera_update(on_camera: Callable[[dict], None]):
+    def _camera_update(self, on_camera: Callable[[dict], None] | None):
         """Tell the game page where the browser's camera is (it projects the goal with it
-        to decide whether the goal is in view)."""
+        to decide whether the goal is in view). The first reports also re-aim the camera:
+        a client still starting up can overwrite the first aim with its own default."""
 
         async def report(camera: viser.CameraHandle) -> None:
+            if self._settling > 0:
+                self._settling -= 1
+                with self._lock:
+                    self._goal_changed = self._latest is not None
+                self._mark_dirty(self)
+            if on_camera is None:
+                return
             on_camera(
                 {
                     "type": "camera",

@@ -91,10 +91,17 @@ ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
 REQUIRE_BROWSER = os.environ.get("NAVCOACH_TEST_REQUIRE_BROWSER") == "1"
 
 
+WEBGL_ARGS = ["--enable-unsafe-swiftshader"]
+"""Software WebGL for viser's 3-D view (headless Chromium has no GPU here)."""
+
+
 @contextmanager
-def chromium_page(profile_dir: Path, width: int = 1280, height: int = 1400) -> Iterator:
+def chromium_page(
+    profile_dir: Path, width: int = 1280, height: int = 1400, webgl: bool = False
+) -> Iterator:
     """A page of Debian's headless Chromium with a fresh profile; skips when it is missing
-    (fails instead under NAVCOACH_TEST_REQUIRE_BROWSER=1)."""
+    (fails instead under NAVCOACH_TEST_REQUIRE_BROWSER=1). ``webgl``: for pages with a 3-D
+    view."""
     if not CHROMIUM.exists():
         if REQUIRE_BROWSER:
             pytest.fail(f"NAVCOACH_TEST_REQUIRE_BROWSER=1 but {CHROMIUM} is missing")
@@ -106,7 +113,7 @@ def chromium_page(profile_dir: Path, width: int = 1280, height: int = 1400) -> I
             str(profile_dir),
             executable_path=str(CHROMIUM),
             headless=True,
-            args=CHROMIUM_ARGS,
+            args=CHROMIUM_ARGS + (WEBGL_ARGS if webgl else []),
             viewport={"width": width, "height": height},
         )
         try:

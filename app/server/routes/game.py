@@ -39,7 +39,7 @@ ASSETS = {
     "game.js": "text/javascript",
     "game.css": "text/css",
     "landing.js": "text/javascript",
-    "minimap.js": "text/javascript",
+    "wayfinding.js": "text/javascript",
     "replay.js": "text/javascript",
 }
 

@@ -19,6 +19,7 @@ MAX_ROWS = 500
 class LeaderboardRowOut(BaseModel):
     rank: int
     player_id: int
+    episode_id: int = Field(description="the best episode; /replay?episode=ID shows it")
     name: str
     best_return: float
     steps: int
