@@ -51,6 +51,11 @@ async function refresh() {
       cell(row, r.steps, "num");
       cell(row, r.goals, "num");
       cell(row, r.episodes, "num");
+      const watch = document.createElement("a");
+      watch.href = `/replay?episode=${r.episode_id}`;
+      watch.textContent = "watch";
+      watch.className = "replay";
+      row.insertCell().append(watch);
     }
     if (board.rows.length === 0) {
       cell(body.insertRow(), `nobody has played ${currentWorld} yet`);

@@ -18,6 +18,7 @@ from app.server.game_client import ViewWatcher, http_json, ws_url
 from tests.server.conftest import SHORT_EPISODE_STEPS
 from tests.server.game_recording import play_mission
 from tests.server.game_server import wait_for
+from tests.server.operate_support import chromium_page, screenshot
 from tests.storage.helpers import make_steps, start
 
 
@@ -94,3 +95,20 @@ def test_unknown_or_unrecorded_episodes_are_refused_clearly(live):
     unrecorded, code = asyncio.run(refused(self_play))
     assert code == 4409 and "without poses" in unrecorded["message"]
     wait_for(lambda: not app.state.replays._replays)  # nothing left behind
+
+
+@pytest.mark.browser
+@pytest.mark.slow
+def test_anyone_watches_a_top_episode_from_the_leaderboard(live, tmp_path):
+    base, app = live
+    played = play_mission(base, "leader")
+    stored = app.state.pool.episode_trace(played.end["episode_id"]).poses
+    with chromium_page(tmp_path / "profile", 1280, 800, webgl=True) as page:
+        page.goto(f"{base}/leaderboard?world=cluttered")
+        page.locator("#board tbody tr", has_text="leader").locator("a.replay").click()
+        page.wait_for_url("**/replay?episode=*")
+        page.wait_for_function("window.navcoach.frames.length > 10", timeout=30_000)
+        screenshot(page, "replay_1280x800.png")
+        page.wait_for_function("window.navcoach.ended", timeout=30_000)
+        shown = np.array(page.evaluate("window.navcoach.frames.map(f => f.pose)"))
+    assert np.array_equal(shown, stored)
