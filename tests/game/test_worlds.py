@@ -84,6 +84,8 @@ BOX = {"shape": "box", "size": [1.0, 1.0, 1.0], "position": [-5.0, 0.0]}
             r"goal.regions\[0\] lies outside the bounds",
         ),
         ({"start_goal_distance": [6.0, 9.0]}, "start_goal_distance .* cannot be met"),
+        ({"colors": {"roof": "#aabbcc"}}, r"colors.roof is not one of"),
+        ({"colors": {"wall": "red"}}, r"colors.wall must be a colour like"),
     ],
 )
 def test_bad_world_names_the_field(change, message):
@@ -105,3 +107,13 @@ def test_bad_world_file_errors(tmp_path):
     with pytest.raises(WorldError, match="nogoal.json: goal is missing"):
         load_world(path)
     assert issubclass(WorldError, ValueError)
+
+
+def test_worlds_name_their_colours_and_unnamed_parts_take_the_defaults():
+    from app.game.worlds import DEFAULT_COLORS
+
+    cluttered = load_world("cluttered")
+    assert (
+        cluttered.colors["box"] == "#b07a45" and cluttered.colors["wall"] == DEFAULT_COLORS["wall"]
+    )
+    assert parse_world(world_data()).colors == DEFAULT_COLORS
