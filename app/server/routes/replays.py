@@ -25,6 +25,7 @@ from app.server.pages import page
 from app.server.params import MAX_ID, EpisodeId
 from app.server.replays import NotReplayable, Replay, ReplayShelf, trace_json
 from app.server.routes import game as game_routes
+from app.server.routes.game import _refuse as refuse  # the game's own "say why, then close"
 
 router = APIRouter(tags=["replays"])
 
@@ -59,12 +60,6 @@ def episode_replay(episode_id: EpisodeId, pool: deps.PoolDep):
     return trace_json(trace)
 
 
-async def _close(websocket: WebSocket, code: int, error: str, message: str) -> None:
-    with contextlib.suppress(RuntimeError, WebSocketDisconnect):
-        await websocket.send_text(json.dumps({"type": "error", "code": error, "message": message}))
-        await websocket.close(code=code, reason=error)
-
-
 @router.websocket("/ws/replay/{episode_id}")
 async def replay_socket(websocket: WebSocket, episode_id: int) -> None:
     await websocket.accept()
@@ -73,7 +68,7 @@ async def replay_socket(websocket: WebSocket, episode_id: int) -> None:
     known = 0 < episode_id <= MAX_ID
     trace = await run_in_threadpool(pool.episode_trace, episode_id) if known else None
     if trace is None:
-        await _close(websocket, UNKNOWN, "unknown_episode", f"episode {episode_id} does not exist")
+        await refuse(websocket, UNKNOWN, "unknown_episode", f"episode {episode_id} does not exist")
         return
     loop = asyncio.get_running_loop()
 
@@ -83,7 +78,7 @@ async def replay_socket(websocket: WebSocket, episode_id: int) -> None:
     try:
         replay = Replay(trace, _env_config(), send)
     except NotReplayable as exc:
-        await _close(websocket, NOT_REPLAYABLE, "not_replayable", str(exc))
+        await refuse(websocket, NOT_REPLAYABLE, "not_replayable", str(exc))
         return
     shelf: ReplayShelf = app.state.replays
     shelf.add(replay)
