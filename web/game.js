@@ -27,6 +27,7 @@ const $ = (id) => document.getElementById(id);
 const held = new Set();
 const game = {
   socket: null, seq: 0, state: null, mission: null, welcome: null, mode: "human", camera: null,
+  path: [], best: {}, // this mission's poses so far; the best drive per seed (this tab only)
 };
 window.navcoach = game; // read by the browser tests
 
@@ -115,7 +116,8 @@ function drawWayfinding() {
     const scene = game.welcome.scene;
     const obs = (game.state || game.mission || {}).obs;
     const ranges = obs && obs.slice(0, scene.laser.n_beams).map((r) => r * scene.laser.range_max);
-    Wayfinding.drawMinimap($("minimap"), scene, { pose: pose(), goal, ranges });
+    const ghost = game.mission && game.best[game.mission.seed];
+    Wayfinding.drawMinimap($("minimap"), scene, { pose: pose(), goal, ranges, ghost: ghost && ghost.path });
   }
 }
 
@@ -125,6 +127,7 @@ function goalDistance(p, goal) {
 
 function onState(state) {
   game.state = state;
+  game.path.push(state.pose);
   text("hud-reward", fmt(state.reward));
   text("hud-return", fmt(state.return, 1));
   text("hud-steps", state.step);
@@ -140,6 +143,7 @@ function onState(state) {
 function onMission(mission) {
   game.mission = mission;
   game.state = null;
+  game.path = [mission.pose];
   $("result").hidden = true;
   text("hud-return", "0");
   text("hud-steps", "0");
@@ -174,8 +178,17 @@ function termRows(terms) {
   }
 }
 
+/** Keep this drive as the ghost of its mission when it is the best one on that seed. */
+function keepBest(end) {
+  const best = game.best[end.seed];
+  if (end.source !== "agent" && (!best || end.return > best.return)) {
+    game.best[end.seed] = { return: end.return, path: game.path };
+  }
+}
+
 function onEnd(end) {
   game.lastEnd = end;
+  keepBest(end);
   showStanding(end);
   text("result-title", OUTCOME_TEXT[end.outcome] || end.outcome);
   const who = end.source === "agent" ? "The AI drove this one. " : "";

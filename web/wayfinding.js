@@ -65,9 +65,10 @@ const Wayfinding = (() => {
     return edges.filter((e) => range >= e).length;
   }
 
-  /** Draw the whole world north-up: solids, goal, the laser fan (ranges in metres) and
-   * the robot as an arrow along its heading. */
-  function drawMinimap(canvas, scene, { pose, goal, ranges }) {
+  /** Draw the whole world north-up: solids, goal, the path of an earlier best drive of
+   * this mission (``ghost``: poses), the laser fan (ranges in metres) and the robot as an
+   * arrow along its heading. */
+  function drawMinimap(canvas, scene, { pose, goal, ranges, ghost }) {
     const dpr = window.devicePixelRatio || 1;
     const w = canvas.clientWidth, h = canvas.clientHeight;
     if (canvas.width !== Math.round(w * dpr)) { canvas.width = Math.round(w * dpr); canvas.height = Math.round(h * dpr); }
@@ -97,6 +98,12 @@ const Wayfinding = (() => {
     if (goal) {
       ctx.fillStyle = "#e11e1e";
       ctx.beginPath(); ctx.arc(X(goal[0]), Y(goal[1]), Math.max(scene.danger.goal_radius * s, 4), 0, 2 * Math.PI); ctx.fill();
+    }
+    if (ghost && ghost.length > 1) {
+      ctx.strokeStyle = "#5d6678"; ctx.lineWidth = 1.5; ctx.setLineDash([3, 3]);
+      ctx.beginPath();
+      ghost.forEach(([gx, gy], i) => (i ? ctx.lineTo(X(gx), Y(gy)) : ctx.moveTo(X(gx), Y(gy))));
+      ctx.stroke(); ctx.setLineDash([]);
     }
     if (!pose) return;
     const [x, y, yaw] = pose;

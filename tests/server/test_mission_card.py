@@ -1,6 +1,7 @@
 """The mission-end card: its points by reward term are the sums of the terms stored with
 the episode's steps (and those are what the game reported step by step); "same mission
-again" replays the same seed. The card in headless Chromium shows those same sums."""
+again" replays the same seed, with the last drive kept as the minimap's ghost. The card in
+headless Chromium shows those same sums."""
 
 from __future__ import annotations
 
@@ -75,3 +76,6 @@ def test_card_in_the_browser_shows_the_stored_sums(live, tmp_path):
         page.click("#retry")
         wait_for(lambda: page.evaluate("window.navcoach.mission.seed") == seed and
                  page.evaluate("document.getElementById('result').hidden"))  # fmt: skip
+        # the drive just made is the ghost the minimap draws on this mission
+        ghost = page.evaluate(f"window.navcoach.best[{seed}]")
+        assert ghost["return"] == end["return"] and len(ghost["path"]) == end["steps"] + 1
