@@ -136,7 +136,7 @@ function onState(state) {
   text("hud-pose", state.pose.map((x) => fmt(x)).join(", "));
   text("hud-mode", state.mode === "agent" ? "AI" : "you");
   const penalties = Object.entries(state.components).filter(([, v]) => v < 0);
-  text("hud-terms", penalties.map(([k, v]) => `${termText(k, v)} ${fmt(v, 0)}`).join(", "));
+  text("hud-terms", penalties.map(([k, v]) => `${termText(k, v)} ${fmt(v, 1)}`).join(", "));
   drawWayfinding();
 }
 

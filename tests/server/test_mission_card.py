@@ -50,10 +50,11 @@ def test_card_terms_are_the_stored_terms_and_retry_replays_the_seed(live):
 
 @pytest.mark.browser
 @pytest.mark.slow
-def test_card_in_the_browser_shows_the_stored_sums(live, tmp_path):
+@pytest.mark.parametrize("width,height", [(1280, 800), (390, 844)])
+def test_card_in_the_browser_shows_the_stored_sums(live, tmp_path, width, height):
     base, app = live
     player = create_player(base, "card reader")
-    with chromium_page(tmp_path / "profile", 1280, 800, webgl=True) as page:
+    with chromium_page(tmp_path / "profile", width, height, webgl=True) as page:
         page.goto(base + "/")
         page.evaluate("t => localStorage.setItem('navcoach.token', t)", player["token"])
         page.goto(base + "/game?world=cluttered")
@@ -72,7 +73,13 @@ def test_card_in_the_browser_shows_the_stored_sums(live, tmp_path):
         assert rows and {name for name, _, _ in rows} == {n for n, (_, k) in sums.items() if k}
         for name, steps, total in rows:
             assert steps == sums[name][1] and total == pytest.approx(sums[name][0], abs=1e-4)
-        screenshot(page, "mission_card_1280x800.png")
+        buttons = page.eval_on_selector_all(
+            "#result .buttons button",
+            "bs => bs.map(b => { const r = b.getBoundingClientRect();"
+            " return r.right <= innerWidth && r.bottom <= innerHeight && r.width > 0; })",
+        )
+        assert buttons == [True, True, True]  # all three fit on the screen
+        screenshot(page, f"mission_card_{width}x{height}.png")
         page.click("#retry")
         wait_for(lambda: page.evaluate("window.navcoach.mission.seed") == seed and
                  page.evaluate("document.getElementById('result').hidden"))  # fmt: skip
