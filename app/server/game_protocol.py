@@ -10,7 +10,8 @@ Client -> server (JSON text frames, at most ``GameServerConfig.max_message_bytes
   {"type": "ping", "t": float}
 
 Server -> client: "welcome", "mission" (after each reset), "state" (after each step),
-"episode_end", "notice", "error", "pong". ``state`` carries the observation, so a scripted
+"episode_end" (the mission-end card), "camera" (where the page's 3-D view looks, as its
+viser client reports it), "notice", "error", "pong". ``state`` carries the observation, so a scripted
 client (``navcoach bot``) plays through exactly the path a browser uses.
 """
 
