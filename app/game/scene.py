@@ -56,8 +56,13 @@ def scene_state(
     ranges: np.ndarray,
     hit: np.ndarray,
 ) -> dict[str, Any]:
-    """Robot pose, goal and a laser scan (``ranges`` in metres, beam order of ``Laser``)."""
+    """Robot pose, goal and a laser scan (``ranges`` in metres, beam order of ``Laser``).
+    Each beam's ``band`` says how near its obstacle is: 0 inside the collision distance,
+    1 inside the proximity distance, 2 within half the range, 3 farther (the view colours
+    the fan by it; computed here, in the world's process, not in the server's)."""
     x, y, yaw = pose
+    reward = config.reward
+    edges = (reward.collision_distance, reward.proximity_distance, config.laser.range_max / 2)
     angles = beam_angles(config.laser) + yaw
     z = config.laser.sensor_height
     ends = np.stack([x + ranges * np.cos(angles), y + ranges * np.sin(angles)], axis=1)
@@ -70,5 +75,6 @@ def scene_state(
             "origin": [[x, y, z]] * layout.N_BEAMS,
             "end": [[float(ex), float(ey), z] for ex, ey in ends],
             "hit": np.asarray(hit, bool).tolist(),
+            "band": np.searchsorted(edges, ranges, side="right").tolist(),
         },
     }

@@ -25,7 +25,6 @@ from app.server.viser_world import (
     draw_goal,
     draw_robot,
     draw_world,
-    ray_band,
     yaw_wxyz,
 )
 
@@ -66,7 +65,6 @@ class RobotView:
         self._goal_changed = False
         self._bands: tuple[int, ...] = ()
         self._anchor: tuple[float, float, float] | None = None
-        self._static = static
         scene = client.scene
         scene.set_up_direction("+z")
         draw_world(scene, static)
@@ -123,9 +121,10 @@ class RobotView:
             self._goal.position = (float(goal[0]), float(goal[1]), 0.0)
         x, y, yaw = (float(v) for v in state["pose"])
         rays = state["rays"]
-        origin, end = np.asarray(rays["origin"], np.float32), np.asarray(rays["end"], np.float32)
-        points = np.stack([origin, end], axis=1)
-        bands = ray_band(np.linalg.norm(end - origin, axis=1), self._static)
+        points = np.stack(
+            [np.asarray(rays["origin"], np.float32), np.asarray(rays["end"], np.float32)], axis=1
+        )
+        bands = tuple(rays["band"])
         with self.client.atomic():
             self._robot.position = (x, y, 0.0)
             self._robot.wxyz = yaw_wxyz(yaw)

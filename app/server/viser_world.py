@@ -20,8 +20,8 @@ BEACON_HEIGHT = 3.0
 so it shows over them from any distance in these worlds."""
 BEACON_RADIUS = 0.07
 RAY_BANDS = ((225, 40, 40), (245, 150, 20), (235, 205, 40), (70, 185, 95))
-"""Laser fan colours by range: inside the collision distance, inside the proximity
-distance, within half the range, farther (see ``ray_band``)."""
+"""Laser fan colours by each beam's range band (``app.game.scene.scene_state``): inside the
+collision distance, inside the proximity distance, within half the range, farther."""
 
 
 def hex_rgb(color: str) -> tuple[int, int, int]:
@@ -124,13 +124,6 @@ def draw_goal(scene: viser.SceneApi, goal_radius: float) -> viser.FrameHandle:
         "/goal/top", radius=0.22, color=GOAL_COLOR, position=(0.0, 0.0, BEACON_HEIGHT)
     )
     return frame
-
-
-def ray_band(ranges: np.ndarray, static: dict) -> tuple[int, ...]:
-    """Each beam's colour band (an index into ``RAY_BANDS``) from its range in metres."""
-    danger, laser = static["danger"], static["laser"]
-    edges = (danger["collision_distance"], danger["proximity_distance"], laser["range_max"] / 2)
-    return tuple(int(b) for b in np.searchsorted(edges, ranges, side="right"))
 
 
 def band_colors(bands: tuple[int, ...]) -> np.ndarray:
