@@ -122,6 +122,19 @@ def chromium_page(
             context.close()
 
 
+def open_game(page, base: str, name: str, ready: str = "mission", world: str = "cluttered"):
+    """A new player named ``name`` opens the game page (as the landing page would leave
+    them: token in localStorage); returns once ``window.navcoach[ready]`` is set."""
+    from app.server.game_client import create_player
+
+    player = create_player(base, name)
+    page.goto(base + "/")
+    page.evaluate("t => localStorage.setItem('navcoach.token', t)", player["token"])
+    page.goto(f"{base}/game?world={world}")
+    page.wait_for_function(f"window.navcoach && window.navcoach.{ready}", timeout=45_000)
+    return player
+
+
 def screenshot(page, name: str) -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     path = ARTIFACTS / name

@@ -15,10 +15,9 @@ import time
 import numpy as np
 import pytest
 
-from app.server.game_client import create_player
 from app.server.viser_world import BEACON_HEIGHT
 from tests.server.game_server import wait_for
-from tests.server.operate_support import ARTIFACTS, chromium_page
+from tests.server.operate_support import ARTIFACTS, chromium_page, open_game
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -148,12 +147,8 @@ def _turn_away_and_drive(page) -> bool:
 @pytest.mark.parametrize("width,height", [(1280, 800), (390, 844)])
 def test_the_goal_stays_findable_and_nothing_covers_it(live, tmp_path, width, height):
     base, app = live
-    player = create_player(base, f"finder {width}")
     with chromium_page(tmp_path / "profile", width, height, webgl=True) as page:
-        page.goto(base + "/")
-        page.evaluate("t => localStorage.setItem('navcoach.token', t)", player["token"])
-        page.goto(base + "/game?world=cluttered")
-        page.wait_for_function("window.navcoach && window.navcoach.camera", timeout=45_000)
+        open_game(page, base, f"finder {width}", ready="camera")
         session_id = page.evaluate("window.navcoach.welcome.session")
         wait_for(lambda: app.state.sessions.get(session_id)._views, timeout=30)
         _check(page, app, session_id, f"game_{width}x{height}_spawn.png")

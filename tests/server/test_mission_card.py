@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 
 from app.game.reward import COMPONENTS
-from app.server.game_client import create_player
 from tests.server.game_recording import play_mission
 from tests.server.game_server import wait_for
-from tests.server.operate_support import chromium_page, screenshot
+from tests.server.operate_support import chromium_page, open_game, screenshot
 
 
 def stored_sums(pool, episode_id: int) -> dict[str, tuple[float, int]]:
@@ -53,12 +52,8 @@ def test_card_terms_are_the_stored_terms_and_retry_replays_the_seed(live):
 @pytest.mark.parametrize("width,height", [(1280, 800), (390, 844)])
 def test_card_in_the_browser_shows_the_stored_sums(live, tmp_path, width, height):
     base, app = live
-    player = create_player(base, "card reader")
     with chromium_page(tmp_path / "profile", width, height, webgl=True) as page:
-        page.goto(base + "/")
-        page.evaluate("t => localStorage.setItem('navcoach.token', t)", player["token"])
-        page.goto(base + "/game?world=cluttered")
-        page.wait_for_function("window.navcoach && window.navcoach.mission", timeout=30_000)
+        open_game(page, base, "card reader")
         seed = page.evaluate("window.navcoach.mission.seed")
         page.keyboard.down("KeyD")  # turning in place until the mission times out
         page.wait_for_selector("#result:not([hidden])", timeout=30_000)
