@@ -5,11 +5,13 @@ Client -> server (JSON text frames, at most ``GameServerConfig.max_message_bytes
   {"type": "input", "v": 0..1, "w": -1..1, "seq": int, "t": float} drive (values clamped)
   {"type": "stop"}            all keys released: the robot halts at once
   {"type": "new_mission"}     start the next episode after one ended (or abandon this one)
+  {"type": "retry"}           the same mission again (same seed)
   {"type": "watch_ai"}        let the latest trained actor drive; any input takes over
   {"type": "ping", "t": float}
 
 Server -> client: "welcome", "mission" (after each reset), "state" (after each step),
-"episode_end", "notice", "error", "pong". ``state`` carries the observation, so a scripted
+"episode_end" (the mission-end card), "camera" (where the page's 3-D view looks, as its
+viser client reports it), "notice", "error", "pong". ``state`` carries the observation, so a scripted
 client (``navcoach bot``) plays through exactly the path a browser uses.
 """
 
@@ -51,7 +53,7 @@ class Input:
 
 @dataclass(frozen=True)
 class Command:
-    """A message without payload: stop, new_mission, watch_ai."""
+    """A message without payload: stop, new_mission, retry, watch_ai."""
 
     name: str
 
@@ -62,7 +64,7 @@ class Ping:
 
 
 Message = Join | Input | Command | Ping
-COMMANDS = ("stop", "new_mission", "watch_ai")
+COMMANDS = ("stop", "new_mission", "retry", "watch_ai")
 DRIVERS = ("human", "scripted")
 
 

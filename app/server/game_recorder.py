@@ -271,6 +271,8 @@ class StepWriter:
                 write.terminated,
                 write.truncated,
                 first_step=write.first_step,
+                poses=write.poses,
+                reward_terms=write.reward_terms,
             )
         self._ids.pop(write.key, None)
         if pool.get_episode(episode)["outcome"] is not None:
@@ -360,11 +362,30 @@ class EpisodeRecorder:
         self.steps = 0
         self.finished = False
 
-    def add(self, obs, action, reward: float, next_obs, terminated: bool, truncated: bool) -> None:
+    def episode_id(self) -> int | None:
+        """The stored episode's id, for callbacks on the writer thread after it was stored
+        (the mission-end card); None before the first step."""
+        return self._writer.pool.episode_by_key(self.key) if self.started else None
+
+    def add(
+        self,
+        obs,
+        action,
+        reward: float,
+        next_obs,
+        terminated: bool,
+        truncated: bool,
+        pose,
+        reward_terms,
+    ) -> None:
+        """One step; ``pose`` (x, y, yaw after it) and ``reward_terms`` (in ``COMPONENTS``
+        order) are stored beside it for replays and the mission-end card."""
         if not self.started:
             self._writer.submit(self._start)
             self.started = True
-        self._rows.append((obs, action, reward, next_obs, terminated, truncated))
+        self._rows.append(
+            (obs, action, reward, next_obs, terminated, truncated, pose, reward_terms)
+        )
         self.steps += 1
         if len(self._rows) >= self._flush_every:
             self.flush()
@@ -373,7 +394,9 @@ class EpisodeRecorder:
         if not self._rows:
             return
         rows, self._rows = self._rows, []
-        obs, actions, rewards, next_obs, terminated, truncated = zip(*rows, strict=True)
+        obs, actions, rewards, next_obs, terminated, truncated, poses, terms = zip(
+            *rows, strict=True
+        )
         self._writer.submit(
             AppendSteps(
                 self.key,
@@ -384,6 +407,8 @@ class EpisodeRecorder:
                 np.asarray(next_obs, dtype=np.float32),
                 np.asarray(terminated, dtype=bool),
                 np.asarray(truncated, dtype=bool),
+                poses=np.asarray(poses, dtype=np.float64),
+                reward_terms=np.asarray(terms, dtype=np.float32),
             )
         )
         self._flushed += len(rows)

@@ -1,4 +1,5 @@
-"""Game sessions: one world per browser tab, stepped in real time by one tick thread.
+"""Game sessions: one world per browser tab, stepped in real time by one tick thread per lane
+(``game_lanes``).
 
 Why one thread: a pybullet step holds the GIL, so threads would not run worlds in parallel;
 one loop that steps each session when its 0.1 s is due keeps pacing exact, never blocks the
@@ -24,7 +25,7 @@ import time
 import uuid
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -32,10 +33,13 @@ import numpy as np
 
 from app.game.config import EnvConfig
 from app.game.layout import ACTION_HIGH, ACTION_LOW
+from app.game.reward import COMPONENTS
 from app.server.game_config import GAME, GameServerConfig
+from app.server.game_lanes import Lane
 from app.server.game_protocol import Input
 from app.server.game_recorder import EpisodeRecorder, StepWriter
-from app.server.game_worlds import WorldError, WorldWorker
+from app.server.game_worlds import WorldWorker
+from app.server.mission_card import mission_card
 
 log = logging.getLogger("navcoach.server.sessions")
 
@@ -84,6 +88,8 @@ class Mission:
     steps: int = 0
     total_return: float = 0.0
     outcome: str | None = None
+    recorders: list[EpisodeRecorder] = field(default_factory=list)
+    """The stored episodes of this mission, in order (the card adds up their terms)."""
 
 
 def _floats(values: Any, digits: int = 5) -> list[float]:
@@ -227,9 +233,12 @@ class GameSession:
         if name == "new_mission":
             self._end_recording("aborted")
             self._new_mission()
+        elif name == "retry" and self.mission is not None:
+            self._end_recording("aborted")
+            self._new_mission(self.mission.seed)
         elif name == "watch_ai":
             if self.mission is not None and self.mission.outcome is not None:
-                self._new_mission()
+                self._new_mission(self.mission.seed)  # the AI drives the mission just played
             actor, notice = payload
             self._switch_driver(actor, notice, now)
         elif name == "close":
@@ -249,7 +258,7 @@ class GameSession:
         mission = self.mission
         assert mission is not None
         meta = {"mission": mission.id, "start_step": mission.steps, "takeover": mission.steps > 0}
-        return EpisodeRecorder(
+        recorder = EpisodeRecorder(
             self._writer,
             source=self.mode,
             world=self.world,
@@ -259,9 +268,12 @@ class GameSession:
             meta=meta,
             flush_every=self._config.flush_every_steps,
         )
+        mission.recorders.append(recorder)
+        return recorder
 
-    def _new_mission(self) -> None:
-        seed = int(self._rng.integers(SEED_RANGE))
+    def _new_mission(self, seed: int | None = None) -> None:
+        """Start a mission: a fresh random one, or the one of ``seed`` again."""
+        seed = int(self._rng.integers(SEED_RANGE)) if seed is None else seed
         self.obs, info = self.env.reset(seed=seed)
         self.mission = Mission(id=uuid.uuid4().hex, seed=seed)
         self._actor = None
@@ -291,7 +303,17 @@ class GameSession:
         assert mission is not None and recorder is not None and obs is not None
         action, applied = planned.action, planned.applied
         next_obs, reward, terminated, truncated, info = result
-        recorder.add(obs, action, float(reward), next_obs, bool(terminated), bool(truncated))
+        terms = info["reward_components"]
+        recorder.add(
+            obs,
+            action,
+            float(reward),
+            next_obs,
+            bool(terminated),
+            bool(truncated),
+            info["pose"],
+            [terms[name] for name in COMPONENTS],
+        )
         self._tell_storage_state()
         self.obs = next_obs
         mission.steps += 1
@@ -351,18 +373,17 @@ class GameSession:
         recorder.finish(outcome, then=announce)
 
     def _result_message(self, mission: Mission, summary: Any, source: str) -> dict:
-        """Built on the writer thread once the episode is stored, so the rank is current."""
-        pool = self._writer.pool
-        standing = player_standing(pool, self.player.id, self.world)
-        return {
-            "type": "episode_end",
-            "outcome": mission.outcome,
-            "return": round(mission.total_return, 4),
-            "steps": mission.steps,
-            "episode_id": getattr(summary, "id", None),
-            "source": source,
-            **standing,
-        }
+        """Built on the writer thread once the episode is stored, so the rank is current
+        (every earlier episode of the mission is stored by then too)."""
+        return mission_card(
+            self._writer.pool,
+            mission=mission,
+            summary=summary,
+            source=source,
+            episode_ids=[r.episode_id() for r in mission.recorders if r.started],
+            player_id=self.player.id,
+            world=self.world,
+        )
 
     def _close(self) -> None:
         self._end_recording("aborted")
@@ -380,115 +401,6 @@ class GameSession:
             self.send(json.dumps(message))
         except Exception:  # a vanished client must not stop the tick thread
             log.debug("dropping a message for a closed session %s", self.id)
-
-
-def player_standing(pool, player_id: int, world: str) -> dict:
-    """The player's best score and rank on a world's leaderboard (None when unranked)."""
-    for row in pool.leaderboard(world, limit=10_000):
-        if row.player_id == player_id:
-            return {"rank": row.rank, "best": round(float(row.best_return), 4)}
-    return {"rank": None, "best": None}
-
-
-class Lane:
-    """One tick thread and the worlds it steps: in its own worker process, or (with no
-    worker) in this process. Each session lives in one lane for its whole life."""
-
-    def __init__(self, manager: SessionManager, worker: WorldWorker | None) -> None:
-        self.worker = worker
-        self.sessions: dict[str, GameSession] = {}
-        self.tick_times: deque[float] = deque(maxlen=1000)
-        """Seconds each pass over this lane's sessions took (for the benchmark)."""
-        self._manager = manager
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="navcoach-ticks", daemon=True)
-        self._thread.start()
-
-    def __len__(self) -> int:
-        with self._lock:
-            return len(self.sessions)
-
-    def stats(self) -> dict:
-        """Sessions and recent pass times (ms) of this lane, for the capacity endpoint."""
-        times = np.array(self.tick_times) * 1000 if self.tick_times else np.zeros(1)
-        return {
-            "sessions": len(self),
-            "worker_pid": None if self.worker is None else self.worker.process.pid,
-            "pass_ms_p50": round(float(np.percentile(times, 50)), 2),
-            "pass_ms_p95": round(float(np.percentile(times, 95)), 2),
-            "pass_ms_max": round(float(times.max()), 2),
-        }
-
-    def make_env(self, world: str):
-        if self.worker is not None:
-            return self.worker.make_env(world, self._manager.env_config)
-        return self._manager.local_env(world)
-
-    def add(self, session: GameSession) -> None:
-        with self._lock:
-            self.sessions[session.id] = session
-
-    def _run(self) -> None:
-        resolution = self._manager.config.tick_resolution_s
-        while not self._stop.is_set():
-            started = time.monotonic()
-            with self._lock:
-                sessions = list(self.sessions.values())
-            planned = []
-            for session in sessions:
-                step = self._guard(session, session.plan, started)
-                if step is not None:
-                    planned.append((session, step))
-            for (session, step), outcome in zip(planned, self._take(planned), strict=True):
-                ok, result = outcome
-                if not ok:
-                    self._fail(session, result)
-                    continue
-                self._guard(session, session.apply, step, *result, started)
-            for session in sessions:
-                if session.closed:
-                    with self._lock:
-                        self.sessions.pop(session.id, None)
-                    self._manager.forget(session.id)
-            elapsed = time.monotonic() - started
-            self.tick_times.append(elapsed)
-            time.sleep(max(0.0, resolution - elapsed))
-
-    def _take(self, planned: list) -> list[tuple[bool, Any]]:
-        """Step every due world: in one round trip to the worker, or here, one by one."""
-        if not planned:
-            return []
-        if self.worker is not None:
-            try:
-                return self.worker.step_many([(s.env.env_id, step.action) for s, step in planned])
-            except (WorldError, OSError, EOFError) as exc:  # the worker itself is gone
-                return [(False, f"world worker failed: {exc}")] * len(planned)
-        outcomes = []
-        for session, step in planned:
-            try:
-                outcomes.append((True, (session.env.step(step.action), session.env.scene_state())))
-            except Exception as exc:
-                outcomes.append((False, f"{type(exc).__name__}: {exc}"))
-        return outcomes
-
-    def _guard(self, session: GameSession, method: Callable, *args: Any) -> Any:
-        try:
-            return method(*args)
-        except Exception as exc:
-            self._fail(session, exc)
-            return None
-
-    def _fail(self, session: GameSession, error: object) -> None:
-        log.error("session %s failed (%s); closing it", session.id, error)
-        session.emit({"type": "error", "code": "internal", "message": "game error"})
-        session.command("close")
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        if self.worker is not None:
-            self.worker.close()
 
 
 class SessionManager:

@@ -26,6 +26,7 @@ from typing import IO
 import numpy as np
 
 from app.game.layout import ACT_DIM, OBS_DIM
+from app.game.reward import COMPONENTS
 from app.storage import writers
 
 log = logging.getLogger("navcoach.server.journal")
@@ -63,6 +64,10 @@ class AppendSteps:
     next_obs: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
+    poses: np.ndarray | None = None
+    """x, y, yaw after each step (for replays); None in spills written before poses were kept."""
+    reward_terms: np.ndarray | None = None
+    """Each step's reward by term, in ``app.game.reward.COMPONENTS`` order (the mission card)."""
     queued_at: float = field(default_factory=time.time, compare=False)
 
     @property
@@ -86,6 +91,8 @@ ARRAYS = {  # field -> (dtype, row shape)
     "next_obs": (np.float32, (OBS_DIM,)),
     "terminated": (np.bool_, ()),
     "truncated": (np.bool_, ()),
+    "poses": (np.float64, (3,)),
+    "reward_terms": (np.float32, (len(COMPONENTS),)),
 }
 KINDS = {"start": StartEpisode, "append": AppendSteps, "end": EndEpisode}
 
@@ -94,7 +101,7 @@ def encode(write: Write) -> bytes:
     kind = next(name for name, cls in KINDS.items() if isinstance(write, cls))
     record: dict = {"kind": kind}
     for name, value in vars(write).items():
-        if name in ARRAYS:
+        if name in ARRAYS and value is not None:
             dtype = ARRAYS[name][0]
             value = base64.b64encode(np.ascontiguousarray(value, dtype=dtype).tobytes()).decode()
         record[name] = value
@@ -106,6 +113,8 @@ def decode(line: bytes) -> Write:
     cls = KINDS[record.pop("kind")]
     if cls is AppendSteps:
         for name, (dtype, shape) in ARRAYS.items():
+            if record.get(name) is None:  # optional columns, absent from older spills
+                continue
             flat = np.frombuffer(base64.b64decode(record[name]), dtype=dtype)
             record[name] = flat.reshape(-1, *shape)
     return cls(**record)

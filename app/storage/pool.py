@@ -25,6 +25,7 @@ from app.storage.ingest import encode, insert_transitions
 from app.storage.models import OUTCOMES, SOURCES
 from app.storage.records import (
     EpisodeSummary,
+    EpisodeTrace,
     LeaderboardRow,
     Player,
     PoolError,
@@ -34,6 +35,7 @@ from app.storage.records import (
 from app.storage.runs import RunRecords
 from app.storage.stats import StatsQueries
 from app.storage.tailing import chunk_query, decode, episode_sources, fetch_rows
+from app.storage.traces import TraceQueries
 
 __all__ = [
     "Pool",
@@ -44,6 +46,7 @@ __all__ = [
     "EpisodeSummary",
     "TransitionBatch",
     "LeaderboardRow",
+    "EpisodeTrace",
 ]
 
 
@@ -51,11 +54,12 @@ def _hash_token(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
-class Pool(StatsQueries, RunRecords):
+class Pool(StatsQueries, RunRecords, TraceQueries):
     """The pool on one database URL (see ``app.settings``: ``NAVCOACH_DATABASE_URL``).
 
     Players, episodes and tailing are here; the dashboard's views are in ``stats.py``, the
-    training runs in ``runs.py``, the engine and lifecycle in ``base.py``.
+    training runs in ``runs.py``, replays and reward terms in ``traces.py``, the engine and
+    lifecycle in ``base.py``.
 
     :param url: any SQLAlchemy URL; a SQLite file (the default) or PostgreSQL to share hosts.
     :param worlds: world names episodes and runs may name; by default ``list_worlds()``.
@@ -179,10 +183,14 @@ class Pool(StatsQueries, RunRecords):
         truncated,
         *,
         first_step: int | None = None,
+        poses=None,
+        reward_terms=None,
     ) -> int:
         """Store N steps of an open episode in one transaction; returns how many were new.
 
-        Shapes: obs and next_obs (N, OBS_DIM), actions (N, ACT_DIM), the rest (N,). With
+        Shapes: obs and next_obs (N, OBS_DIM), actions (N, ACT_DIM), the rest (N,). The game
+        also gives ``poses`` (N, 3: x, y, yaw after each step, for replays) and
+        ``reward_terms`` (N, one column per ``app.game.reward.COMPONENTS``). With
         ``first_step`` (the step index the caller gave the batch's first row) the batch must
         continue the episode: one already stored whole is a retry whose acknowledgement was
         lost and stores nothing (returns 0); one starting past the stored steps raises
@@ -192,7 +200,9 @@ class Pool(StatsQueries, RunRecords):
         a batch overlapping stored steps, or an episode that is unknown, ended, or already
         past its terminal step.
         """
-        batch = validation.steps(obs, actions, rewards, next_obs, terminated, truncated)
+        batch = validation.steps(
+            obs, actions, rewards, next_obs, terminated, truncated, poses, reward_terms
+        )
         n, rows = len(batch), encode(batch)
         if first_step is not None:
             first_step = validation.integer("first_step", first_step)

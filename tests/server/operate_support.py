@@ -91,10 +91,17 @@ ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
 REQUIRE_BROWSER = os.environ.get("NAVCOACH_TEST_REQUIRE_BROWSER") == "1"
 
 
+WEBGL_ARGS = ["--enable-unsafe-swiftshader"]
+"""Software WebGL for viser's 3-D view (headless Chromium has no GPU here)."""
+
+
 @contextmanager
-def chromium_page(profile_dir: Path, width: int = 1280, height: int = 1400) -> Iterator:
+def chromium_page(
+    profile_dir: Path, width: int = 1280, height: int = 1400, webgl: bool = False
+) -> Iterator:
     """A page of Debian's headless Chromium with a fresh profile; skips when it is missing
-    (fails instead under NAVCOACH_TEST_REQUIRE_BROWSER=1)."""
+    (fails instead under NAVCOACH_TEST_REQUIRE_BROWSER=1). ``webgl``: for pages with a 3-D
+    view."""
     if not CHROMIUM.exists():
         if REQUIRE_BROWSER:
             pytest.fail(f"NAVCOACH_TEST_REQUIRE_BROWSER=1 but {CHROMIUM} is missing")
@@ -106,13 +113,26 @@ def chromium_page(profile_dir: Path, width: int = 1280, height: int = 1400) -> I
             str(profile_dir),
             executable_path=str(CHROMIUM),
             headless=True,
-            args=CHROMIUM_ARGS,
+            args=CHROMIUM_ARGS + (WEBGL_ARGS if webgl else []),
             viewport={"width": width, "height": height},
         )
         try:
             yield context.pages[0] if context.pages else context.new_page()
         finally:
             context.close()
+
+
+def open_game(page, base: str, name: str, ready: str = "mission", world: str = "cluttered"):
+    """A new player named ``name`` opens the game page (as the landing page would leave
+    them: token in localStorage); returns once ``window.navcoach[ready]`` is set."""
+    from app.server.game_client import create_player
+
+    player = create_player(base, name)
+    page.goto(base + "/")
+    page.evaluate("t => localStorage.setItem('navcoach.token', t)", player["token"])
+    page.goto(f"{base}/game?world={world}")
+    page.wait_for_function(f"window.navcoach && window.navcoach.{ready}", timeout=45_000)
+    return player
 
 
 def screenshot(page, name: str) -> Path:
