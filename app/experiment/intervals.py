@@ -66,16 +66,19 @@ def ratio_interval(
     numerator: Sequence[float], denominator: Sequence[float], seed: int = 0
 ) -> Interval | None:
     """median(numerator) / median(denominator), the two resampled independently (the methods'
-    seeds are separate runs)."""
+    seeds are separate runs). A resample whose denominator median is infinite (ddpg did not
+    get there) says nothing about the ratio and counts as infinite, so it widens the interval
+    rather than pulling it to 0; the point itself is then NaN (undefined)."""
     if not numerator or not denominator:
         return None
     rng = np.random.default_rng(seed)
+    num, den = _resampled_medians(numerator, rng), _resampled_medians(denominator, rng)
     with np.errstate(invalid="ignore", divide="ignore"):
-        samples = _resampled_medians(numerator, rng) / _resampled_medians(denominator, rng)
-        point = float(np.median(numerator)) / float(np.median(denominator))
-    samples = np.where(np.isnan(samples), math.inf, samples)  # inf / inf: not reached either
+        samples = np.where(np.isinf(den) | np.isinf(num), math.inf, num / den)
+    top, bottom = float(np.median(numerator)), float(np.median(denominator))
+    point = math.nan if math.isinf(bottom) else math.inf if math.isinf(top) else top / bottom
     low, high = _bounds(samples)
-    return Interval(math.inf if math.isnan(point) else point, low, high, len(numerator))
+    return Interval(point, low, high, len(numerator))
 
 
 def fmt(interval: Interval | None, digits: int = 0, percent: bool = False) -> str:
@@ -90,5 +93,10 @@ def fmt(interval: Interval | None, digits: int = 0, percent: bool = False) -> st
             return f"{100 * v:.{digits}f}%"
         return f"{v:,.{digits}f}"
 
-    head = "not reached" if math.isinf(interval.median) else one(interval.median)
+    if math.isnan(interval.median):
+        head = "undefined"  # e.g. a ratio to a median that was never reached
+    elif math.isinf(interval.median):
+        head = "not reached"
+    else:
+        head = one(interval.median)
     return f"{head} ({one(interval.low)} to {one(interval.high)})"

@@ -40,3 +40,7 @@ def test_ratio_of_medians_and_overlap():
     assert not a.overlaps(b) and a.overlaps(median_interval([3_400, 3_900, 10_000, 16_000, 17_000]))
     never = ratio_interval([math.inf] * 5, slow)
     assert math.isinf(never.median) and math.isinf(never.low)
+    # ddpg's own median never reached: the ratio is undefined, not 0
+    undefined = ratio_interval(fast, [math.inf, math.inf, math.inf, 15_000, 16_000])
+    assert math.isnan(undefined.median) and math.isinf(undefined.high)
+    assert fmt(undefined, 2).startswith("undefined (")
