@@ -173,7 +173,10 @@ def test_kill_9_with_steps_queued_then_restart_stores_them(tmp_path):
         try:
             stored = assert_stored_in_order(pool)
             assert stored >= writer["submitted"]
-            assert {e["outcome"] for e in pool.recent_episodes(100)} <= {"aborted"}
+            # every episode is closed: the replay ended the unfinished ones as aborted (one a
+            # player had ended before the kill, e.g. by a collision, keeps its outcome)
+            outcomes = [e["outcome"] for e in pool.recent_episodes(100)]
+            assert "aborted" in outcomes and None not in outcomes, outcomes
         finally:
             pool.close()
         assert not [p for p in leftovers if p.exists()]
