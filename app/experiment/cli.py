@@ -100,6 +100,9 @@ def run(args: argparse.Namespace) -> int:
         records = runner.collect(pool, jobs)
     finally:
         pool.close()
+    # a run that never started is no seed that "never got there": leave it out, and say so
+    not_run = [r for r in records if r.status == "starting" and not r.reward]
+    records = [r for r in records if r not in not_run]
     report = ReportConfig()
     summary = summarize(records, report)
     machine = machine_summary()  # before the figures change tracked files (a "-dirty" commit)
@@ -117,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
         demos=demos,
         summary=summary,
         runs=records,
+        not_run=[f"{r.method} seed {r.seed}" for r in not_run],
         figures=figures,
         report=report,
         variants={m.name: m.describe() for m in config.variants},

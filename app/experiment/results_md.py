@@ -163,6 +163,7 @@ def render(
     figures: list[Path],
     report: ReportConfig,
     variants: dict[str, str] | None = None,
+    not_run: list[str] | None = None,
 ) -> str:
     """``variants`` maps an ablation's name to what it changes (shown under the definitions)."""
     methods = summary.methods
@@ -191,6 +192,11 @@ def render(
         "restart; time when it was stopped excluded), with the runs sharing the machine as listed above.",
         "",
         *_unfinished(runs),
+        *(
+            [f"**Not run yet** (left out of every figure): {', '.join(not_run)}.", ""]
+            if not_run
+            else []
+        ),
         *_variants(variants),
         "## Headline",
         "",
