@@ -302,7 +302,8 @@ PRESETS: dict[str, Preset] = {
 DEFAULT_PRESET = "ddpgfd"
 """The dashboard's preselected preset: the best by the measurements of docs/results/."""
 DEFAULT_PRESET_REASON = (
-    "the paper's method; the TD3 presets are being measured against it (docs/results/)"
+    "the paper's method; in docs/results/ (cluttered, quick mode, 3-5 seeds) no preset, "
+    "td3fd included, was distinguishable from another by its 95% intervals"
 )
 
 
