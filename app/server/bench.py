@@ -113,6 +113,11 @@ class ServerProcess:
             NAVCOACH_DATABASE_URL=self.database_url,
             NAVCOACH_MAX_PLAYERS=str(max_players),
             NAVCOACH_OPERATOR_TOKEN="bench-operator-token",
+            # every bench player comes from this one address: the per-address fair-share
+            # limits (issue 15) would refuse all but the first 10 games
+            NAVCOACH_MAX_SESSIONS_PER_ADDRESS=str(max_players),
+            NAVCOACH_PLAYERS_PER_MINUTE=str(10 * max_players),
+            NAVCOACH_JOINS_PER_MINUTE=str(10 * max_players),
         )
         command = [sys.executable, "-m", "app.cli", "serve", "--port", str(port)]
         self.log_path = Path(self._dir.name) / "server.log"
