@@ -36,7 +36,8 @@ RULE = (
 
 
 def score(result: dict | None) -> tuple:
-    """Bigger is better; ``()`` (no evaluation) sorts below every evaluated checkpoint."""
+    """Bigger is better; ``()`` (no evaluation) sorts below every evaluated checkpoint, as an
+    empty tuple sorts below every other."""
     if not result or not result.get("missions"):
         return ()
     n = result["missions"]
@@ -60,7 +61,7 @@ def best_in_run(checkpoints: Iterable[dict]) -> dict | None:
     """The run's chosen checkpoint by its periodic evaluations (see the module docstring)."""
     return max(
         checkpoints,
-        key=lambda c: (bool(score(c["eval_results"])), score(c["eval_results"]), _newer(c)),
+        key=lambda c: (score(c["eval_results"]), _newer(c)),
         default=None,
     )
 
@@ -71,7 +72,7 @@ def best_across_runs(chosen: Iterable[dict]) -> dict | None:
     def key(c: dict) -> tuple:
         final = final_result(c)
         decisive = final if final else c["eval_results"]
-        return (final is not None, bool(score(decisive)), score(decisive), _newer(c))
+        return (final is not None, score(decisive), _newer(c))
 
     return max(chosen, key=key, default=None)
 
