@@ -194,6 +194,9 @@ class GameSession:
         if self._actor is None and (
             applied is None or now - self._input_at > self._config.input_timeout_s
         ):
+            # the schedule waits with the robot: a key pressed again starts on a fresh slot
+            # instead of catching up at once on the slots nobody held a key for
+            self._next_due = max(self._next_due, now)
             return None
         if now - self._next_due > self._config.max_lag_steps * self._dt:
             self._next_due = now

@@ -68,6 +68,28 @@ def test_steps_are_paced_at_the_control_step(live, player):
     assert 0.7 <= asyncio.run(drive()) < 3.0
 
 
+def test_a_key_pressed_again_after_a_short_release_is_not_caught_up_in_a_burst(live, player):
+    """A player tapping keys (release, press again within 0.2 s) found the server taking the
+    slots nobody held a key for at once: two steps a few ms apart, 17 steps/s for a tapper."""
+    base, _ = live
+
+    async def tap_twice():
+        client = GameClient(base, player["token"])
+        await client.connect()
+        await client.step(1.0, 0.0)
+        await client.send({"type": "stop"})
+        await asyncio.sleep(0.22)  # a slot passes with no key held, inside max_lag_steps
+        first = await client.step(1.0, 0.0)  # skips what arrived before the stop
+        first_at = time.monotonic()
+        await client.expect("state", timeout=0.5)  # the same input is fresh for 0.3 s
+        gap = time.monotonic() - first_at
+        await client.close()
+        return first, gap
+
+    first, gap = asyncio.run(tap_twice())
+    assert first["outcome"] is None and gap >= 0.07
+
+
 def test_closing_the_tab_mid_episode_leaves_an_aborted_episode_with_its_steps(live, player):
     base, app = live
 

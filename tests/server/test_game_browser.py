@@ -84,7 +84,8 @@ def _fresh_mission(page) -> tuple[int, list[float]]:
     """Start a new mission from the HUD (so a crash into an obstacle cannot end the test's
     driving early); returns (steps, pose) at its start."""
     seed = page.evaluate("window.navcoach.mission.seed")
-    page.click("#new-mission")
+    # a mission that ended (a crash) shows its result, whose own button starts the next one
+    page.click("#next-mission" if page.is_visible("#result") else "#new-mission")
     page.wait_for_function(f"window.navcoach.mission.seed !== {seed}")
     return _steps(page), _pose(page)
 
@@ -124,9 +125,14 @@ def test_browser_drives_with_the_keyboard_and_stops_on_release(live, browser_pag
     assert stopped_at[0] - released_at <= 20
     time.sleep(1.0)
     assert (_steps(page), _pose(page)) == stopped_at
+    # The drive above may have ended in an obstacle (the mission is random, and a busy machine
+    # lands more steps after the key-up); a fresh mission keeps the session and its schedule.
+    stopped_at = _fresh_mission(page)
 
     page.keyboard.down("KeyA")  # A turns
-    page.wait_for_function(f"window.navcoach.state.step >= {stopped_at[0] + 6}")
+    page.wait_for_function(
+        f"window.navcoach.state && window.navcoach.state.step >= {stopped_at[0] + 6}"
+    )
     page.keyboard.up("KeyA")
     assert abs(_pose(page)[2] - stopped_at[1][2]) > 0.05
     turned_at = _fresh_mission(page)
