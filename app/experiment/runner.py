@@ -42,6 +42,12 @@ class Method:
         changes = ", ".join(f"`{o}`" for o in self.overrides) or "nothing else"
         return f"preset `{self.preset}` with {changes}"
 
+    @property
+    def uses_demos(self) -> bool:
+        from app.learner.config import parse_override, preset_config
+
+        return preset_config(self.preset, **dict(map(parse_override, self.overrides))).use_demos
+
 
 DEFAULT_METHODS = tuple(Method(name, name) for name in METHODS)
 
@@ -133,9 +139,19 @@ class ExperimentConfig:
     @property
     def tag(self) -> str:
         """Identifies this experiment's runs in the pool, so a restart finds them again; a
-        crowd experiment's names its mix, so it never shares runs with a scripted one."""
+        crowd experiment's names its mix, so its demonstration methods never share runs with
+        a scripted one's."""
+        return self._tag(self.crowd_mix)
+
+    def tag_for(self, method: Method) -> str:
+        """The tag of ``method``'s runs: a method without demonstrations (ddpg, td3) learns
+        the same whoever recorded them, so its runs leave the mix out and a scripted and a
+        crowd experiment in one pool share one baseline instead of training it twice."""
+        return self.tag if method.uses_demos else self._tag(None)
+
+    def _tag(self, crowd_mix: str | None) -> str:
         extra = ",".join(self.learner_overrides)
-        crowd = f"/demos=crowd:{self.crowd_mix}" if self.crowd_mix else ""
+        crowd = f"/demos=crowd:{crowd_mix}" if crowd_mix else ""
         return f"{self.world}/steps={self.steps}/eval={self.eval_every}{crowd}" + (
             f"/{extra}" if extra else ""
         )
@@ -199,14 +215,18 @@ def find_or_create_runs(config: ExperimentConfig, pool: Pool) -> list[Job]:
     from app.learner.learn_cmd import run_config
 
     existing = {
-        (r["config"].get("method", r["preset"]), r["config"].get("seed")): r
+        (
+            r["config"].get("experiment"),
+            r["config"].get("method", r["preset"]),
+            r["config"].get("seed"),
+        ): r
         for r in pool.list_runs()
-        if r["world"] == config.world and r["config"].get("experiment") == config.tag
+        if r["world"] == config.world
     }
     jobs = []
     for seed in range(config.seeds):
         for method in config.methods:
-            found = existing.get((method.name, seed))
+            found = existing.get((config.tag_for(method), method.name, seed))
             if found is None:
                 full = run_config(
                     method.preset,
@@ -215,7 +235,7 @@ def find_or_create_runs(config: ExperimentConfig, pool: Pool) -> list[Job]:
                     seed,
                     (config.demo_source,),
                 )
-                full["experiment"] = config.tag
+                full["experiment"] = config.tag_for(method)
                 full["method"] = method.name
                 full["commit"] = source_commit()  # the code this run trains with
                 run_id = pool.create_run(config.world, method.preset, full)

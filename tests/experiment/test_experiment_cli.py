@@ -4,12 +4,19 @@ and a second start resumes (nothing retrained, demos not re-recorded)."""
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
 import pytest
 
-from app.experiment.runner import ExperimentConfig, parse_demos
+from app.experiment.runner import (
+    ExperimentConfig,
+    find_or_create_runs,
+    parse_demos,
+    parse_methods,
+    parse_variant,
+)
 from app.storage.pool import Pool
 
 
@@ -128,6 +135,29 @@ def test_a_crowd_experiment_is_kept_apart_from_a_scripted_one(tmp_path):
     assert scripted.name == "cluttered"
     assert crowd.name == "cluttered-crowd-expert0.2-novice0.4-reckless0.2-jittery0.1-griefer0.1"
     assert parse_demos("crowd:expert=1") == "expert=1" and parse_demos("700") == 700
+
+
+def test_a_crowd_experiment_shares_the_baseline_but_not_the_demonstration_runs(tmp_path):
+    pool = Pool.from_url(f"sqlite:///{tmp_path / 'navcoach.db'}")
+    pool.upgrade()
+    methods = parse_methods("ddpg,td3fd")
+    scripted = ExperimentConfig("cluttered", 2, 25_000, tmp_path, base_methods=methods)
+    crowd = dataclasses.replace(
+        scripted,
+        crowd_mix=parse_demos("crowd"),
+        variants=(parse_variant("td3-solo=td3fd,use_demos=false"),),
+    )
+    first = {(j.method.name, j.seed): j.run_id for j in find_or_create_runs(scripted, pool)}
+    second = {(j.method.name, j.seed): j.run_id for j in find_or_create_runs(crowd, pool)}
+    for seed in range(2):
+        assert second["ddpg", seed] == first["ddpg", seed]  # no demonstrations: one baseline
+        assert second["td3fd", seed] != first["td3fd", seed]  # learns from other drivers
+    assert len(set(second.values()) - set(first.values())) == 4  # td3fd and td3-solo, 2 seeds
+    runs = {r["id"]: r["config"]["experiment"] for r in pool.list_runs()}
+    assert runs[second["td3-solo", 0]] == scripted.tag  # without demonstrations, as ddpg
+    assert runs[second["td3fd", 0]] == crowd.tag
+    # a restart of either finds the same runs again
+    assert {(j.method.name, j.seed): j.run_id for j in find_or_create_runs(crowd, pool)} == second
 
 
 @pytest.mark.slow
