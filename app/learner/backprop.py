@@ -169,6 +169,8 @@ def _linears(actor: Actor) -> list[nn.Linear]:
 class ActorPass(NamedTuple):
     inputs: list[torch.Tensor]
     """Each dense layer's input: the observation, then the hidden layers' ReLU outputs."""
+    z: torch.Tensor
+    """The output layer's result before the heads (the pre-activation)."""
     action: torch.Tensor
 
 
@@ -178,13 +180,18 @@ def actor_forward(actor: Actor, obs: torch.Tensor) -> ActorPass:
     for layer in hidden:
         inputs.append(dense(inputs[-1], layer, relu=True))
     z = dense(inputs[-1], out, relu=False)
-    return ActorPass(inputs, torch.cat([torch.sigmoid(z[:, :1]), torch.tanh(z[:, 1:])], dim=-1))
+    return ActorPass(inputs, z, Actor.squash(z))
 
 
-def actor_backward(actor: Actor, p: ActorPass, grad_action: torch.Tensor) -> None:
-    """Set the actor's ``.grad`` for a loss whose gradient at its action is ``grad_action``."""
+def actor_backward(
+    actor: Actor, p: ActorPass, grad_action: torch.Tensor, grad_z: torch.Tensor | None = None
+) -> None:
+    """Set the actor's ``.grad`` for a loss whose gradient at its action is ``grad_action``
+    (plus ``grad_z`` at the pre-activation, for a term on it)."""
     v, w = p.action[:, :1], p.action[:, 1:]
     d = torch.cat([grad_action[:, :1] * v * (1 - v), grad_action[:, 1:] * (1 - w * w)], dim=-1)
+    if grad_z is not None:
+        d += grad_z
     layers = _linears(actor)
     for i in range(len(layers) - 1, -1, -1):
         _set_grads(layers[i], d, p.inputs[i])

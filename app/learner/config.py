@@ -123,6 +123,13 @@ class LearnerConfig:
     bc_q_filter: bool = True
     """Clone a demonstration only where the critic rates its action above the actor's own
     (the Q-filter of Nair et al. 2018), so a bad demonstration is not imitated."""
+    actor_preact_weight: float = 0.0
+    """Weight of the actor's mean squared pre-activation ``|z|^2`` (its outputs before the
+    sigmoid and tanh) in its loss, in units of the batch's mean |Q(s, a)| as ``bc_weight``. In
+    every demonstration method half the actor's outputs sat at a bound from step ~500 on (the
+    speed, copied from a demonstrator at full speed: docs/results/), where the sigmoid is flat
+    and the actor can hardly learn to slow down near an obstacle; the term keeps ``z`` where
+    the heads still have a slope. 0 is the paper's method, which has none."""
     demo_pretrain_updates: int = 0
     """Gradient steps on the demonstrations alone before the first self-play step (DQfD's
     pre-training phase). 0 is the paper's method, which has none; they cost no environment
@@ -218,6 +225,7 @@ class LearnerConfig:
             "per_lambda",
             "per_eps_demo",
             "bc_weight",
+            "actor_preact_weight",
             "demo_pretrain_updates",
             "noise_sigma",
             "noise_sigma_final",

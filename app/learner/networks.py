@@ -35,7 +35,11 @@ class Actor(nn.Module):
         self.register_buffer("action_high", torch.tensor(ACTION_HIGH, dtype=torch.float32))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        z = self.body(obs)
+        return self.squash(self.body(obs))
+
+    @staticmethod
+    def squash(z: torch.Tensor) -> torch.Tensor:
+        """The heads on the body's output ``z`` (the pre-activation): [sigmoid v, tanh w]."""
         return torch.cat([torch.sigmoid(z[..., :1]), torch.tanh(z[..., 1:])], dim=-1)
 
 

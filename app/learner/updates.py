@@ -9,7 +9,9 @@ The step (REFERENCE.md sections 1 and 5):
 - Every ``policy_delay``-th step the actor descends ``-mean Q_1(s, pi(s))`` (plus, with
   ``bc_weight`` > 0, ``bc_weight * mean|Q_1(s, a)| * mean over kept demonstration rows of
   |pi(s) - a|^2``; a row is kept when it is a demonstration and, with ``bc_q_filter``, when
-  ``Q_1(s, a) > Q_1(s, pi(s))``), and the target networks move by ``tau``. Both the critic's and
+  ``Q_1(s, a) > Q_1(s, pi(s))``; plus, with ``actor_preact_weight`` > 0,
+  ``actor_preact_weight * mean|Q_1(s, a)| * mean |z|^2`` on the actor's pre-activation ``z``),
+  and the target networks move by ``tau``. Both the critic's and
   the actor's gradient are taken on the critic as it was before this step.
 - Priority ``p_i = delta_i^2 + lambda |grad_a Q_1(s_i, a_i)|^2 + eps`` plus ``eps_D`` for
   demonstrations, with ``delta`` the first critic's TD error.
@@ -32,6 +34,7 @@ import torch
 from app.game.layout import ACTION_HIGH, ACTION_LOW
 from app.learner import backprop
 from app.learner.config import LearnerConfig
+from app.learner.networks import Actor
 from app.learner.replay import Batch
 
 if TYPE_CHECKING:
@@ -103,6 +106,11 @@ def bc_gradient(
     return (pi - batch.actions) * (keep.unsqueeze(-1) * scale)
 
 
+def preact_gradient(z: torch.Tensor, q: torch.Tensor, config: LearnerConfig) -> torch.Tensor:
+    """d/dz of the pre-activation term (see the module docstring)."""
+    return z * (config.actor_preact_weight * q.abs().mean() * 2.0 / z.shape[0])
+
+
 def _mean_where(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean of ``values`` over ``mask`` (NaN when the mask is empty), without a sync."""
     return (values * mask).sum() / mask.sum()
@@ -172,9 +180,13 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
         (grad_a,) = torch.autograd.grad(qs[0].sum(), actions, retain_graph=True)
         pi = q_pi = None
         if actor_step:  # on the critic before its step
-            pi = agent.actor(batch.obs).float()
+            z = agent.actor.body(batch.obs).float()
+            pi = Actor.squash(z)
             q_pi = agent.critic(batch.obs, pi).float()
             actor_loss = -q_pi.mean()
+            if cfg.actor_preact_weight > 0:
+                scale = cfg.actor_preact_weight * qs[0].detach().abs().mean()
+                actor_loss = actor_loss + scale * z.square().sum(-1).mean()
             if cfg.bc_weight > 0:
                 q, keep = qs[0].detach(), bc_keep(batch, qs[0].detach(), q_pi.detach(), cfg)
                 cloned = ((pi - batch.actions).square().sum(-1) * keep).sum() / keep.sum().clamp(
@@ -237,7 +249,10 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
             grad_pi = dq_dpi * (-1.0 / n)  # d/dpi of -mean Q(s, pi(s))
             if cfg.bc_weight > 0:
                 grad_pi += bc_gradient(a.action, batch, first.q, c_pi.q, cfg)
-            backprop.actor_backward(agent.actor, a, grad_pi)
+            grad_z = None
+            if cfg.actor_preact_weight > 0:
+                grad_z = preact_gradient(a.z, first.q, cfg)
+            backprop.actor_backward(agent.actor, a, grad_pi, grad_z)
             _after_actor_step(agent)
     agent.updates += 1
     td_error = target - first.q

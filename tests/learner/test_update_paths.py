@@ -32,11 +32,15 @@ def assert_same_networks(a: DDPGAgent, b: DDPGAgent) -> None:
 
 
 @pytest.mark.parametrize("preset", sorted(PRESETS))
-@pytest.mark.parametrize("bc_weight", [0.0, 0.4], ids=["", "bc"])
-def test_fast_path_equals_autograd_for_every_preset(preset, bc_weight):
+@pytest.mark.parametrize(
+    "terms",
+    [{}, {"bc_weight": 0.4}, {"actor_preact_weight": 0.01}],
+    ids=["", "bc", "preact"],
+)
+def test_fast_path_equals_autograd_for_every_preset(preset, terms):
     """Three steps (an actor step, a critic-only step under policy_delay 2, an actor step):
     same weights, priorities and metrics by both paths, with the same smoothing noise."""
-    fast, slow = twins(preset_config(preset, **SMALL, bc_weight=bc_weight))
+    fast, slow = twins(preset_config(preset, **SMALL, **terms))
     for i in range(3):
         batch = random_batch(seed=10 + i)
         torch.manual_seed(100 + i)
@@ -157,3 +161,22 @@ def test_cuda_update_follows_the_cpu_one(preset):
     batch = random_batch()
     got, want = gpu.update(batch), cpu.update(batch)
     np.testing.assert_allclose(got.priorities, want.priorities, rtol=1e-3, atol=1e-5)
+
+
+@pytest.mark.parametrize("fast_path", [True, False], ids=["fast", "autograd"])
+def test_the_preactivation_term_pulls_a_saturated_actor_off_its_bounds(fast_path):
+    """An actor whose speed head starts deep in the sigmoid's flat tail (z = 8) is pulled back
+    towards where the head has a slope by the term, and stays there without it."""
+
+    def speed_preactivation(weight: float) -> float:
+        small = {**SMALL, "actor_lr": 1e-3}
+        cfg = preset_config("ddpg", **small, fast_path=fast_path, actor_preact_weight=weight)
+        agent = DDPGAgent(cfg, seed=0)
+        with torch.no_grad():
+            agent.actor.body[-1].bias[0] = 8.0
+        for i in range(60):
+            agent.update(random_batch(seed=i))
+        return agent.actor.body(random_batch(seed=99).obs)[:, 0].mean().item()
+
+    assert speed_preactivation(0.0) > 7.5
+    assert speed_preactivation(1.0) < 4.0
