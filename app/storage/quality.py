@@ -10,7 +10,17 @@ The terms come from what is stored, so episodes of every demonstration source ge
 - ``action_jitter``: mean ``|a_t - a_(t-1)|`` over consecutive steps, each action in units of
   its range (v in 0..1, w in -1..1) and the two averaged: 0 is a steady hand, 1 flips between
   both bounds every step (a keyboard player tapping left and right);
-- ``score = OUTCOME_WEIGHT[outcome] * (1 - proximity_share) * (1 - action_jitter)`` in [0, 1].
+- ``progress``: ``return_per_step`` over ``BEST_STEP_REWARD`` (the reward of a step at full
+  speed straight at the goal), clipped to [0, 1]: a drive the reward itself scores at or
+  below 0 a step (idling, creeping, hugging obstacles) is worth nothing as a demonstration;
+- ``score = OUTCOME_WEIGHT[outcome] * (1 - proximity_share) * (1 - action_jitter) * progress``
+  in [0, 1].
+
+The progress factor came with the first crowd recording (docs/results/): without it a
+griefer who idled through a whole mission (a timeout, no jitter, never near an obstacle:
+-3.0 a step) scored 0.50, above four cautious novices (0.48-0.49) and level with a
+``demo_quality_min`` of 0.5, and a reckless arrival that spent 7% of its steps inside the
+proximity zone (0.3 a step) scored 0.91, next to an expert's 0.94 (7.9 a step).
 
 The learner's side (the mean absolute TD error of the samples that the newest run drawing the
 episode took of it) is in ``demo_learning``, which the learner writes back per checkpoint.
@@ -27,7 +37,7 @@ from collections.abc import Iterable
 import numpy as np
 from sqlalchemy import Connection, and_, case, func, select
 
-from app.game.config import LaserConfig, RewardConfig
+from app.game.config import EnvConfig, LaserConfig, RewardConfig, RobotConfig
 from app.game.layout import ACT_DIM, ACTION_HIGH, ACTION_LOW, LASER, OBS_DIM
 from app.storage import credit, validation
 from app.storage.base import (
@@ -55,6 +65,9 @@ OUTCOME_WEIGHT = {
 what it should not; a drive that did neither (timed out, left, cut short) counts half. A first
 definition, stated rather than measured: issue 14's experiments calibrate it, which is why the
 learner's selection by score is off by default (``LearnerConfig.demo_quality_min``)."""
+BEST_STEP_REWARD = RewardConfig().progress_gain * RobotConfig().v_max * EnvConfig().control_dt
+"""The progress term of one step at full speed straight at the goal (10.92 with the defaults):
+the scale of ``progress``."""
 FILL_BATCH = 200
 """Episodes per transaction when ``fill_quality`` catches up."""
 
@@ -65,13 +78,15 @@ def measure(outcome: str, total_return: float, actions: np.ndarray, next_obs: np
     n = len(actions)
     if n == 0:
         return {"return_per_step": 0.0, "proximity_share": 0.0, "action_jitter": 0.0, "score": 0.0}
+    per_step = float(total_return) / n
     laser_m = next_obs[:, LASER].min(axis=1).astype(np.float64) * LaserConfig().range_max
     proximity = float(np.mean(laser_m < RewardConfig().proximity_distance))
     span = np.subtract(ACTION_HIGH, ACTION_LOW)
     jitter = float(np.mean(np.abs(np.diff(actions, axis=0)) / span)) if n > 1 else 0.0
-    score = OUTCOME_WEIGHT[outcome] * (1.0 - proximity) * (1.0 - jitter)
+    progress = min(1.0, max(0.0, per_step / BEST_STEP_REWARD))
+    score = OUTCOME_WEIGHT[outcome] * (1.0 - proximity) * (1.0 - jitter) * progress
     return {
-        "return_per_step": float(total_return) / n,
+        "return_per_step": per_step,
         "proximity_share": proximity,
         "action_jitter": jitter,
         "score": score,

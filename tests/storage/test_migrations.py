@@ -14,6 +14,8 @@ from sqlalchemy import inspect
 from app.storage import migrate
 from app.storage.engine import make_engine
 from app.storage.models import Base
+from app.storage.pool import Pool
+from app.storage.quality import BEST_STEP_REWARD
 
 
 def test_empty_database_upgrades_to_head_and_matches_the_models(db_url):
@@ -115,7 +117,7 @@ def test_a_populated_pool_upgrades_to_quality_and_moderation_with_nothing_exclud
     from sqlalchemy import text
 
     from app.game.layout import ACT_DIM, OBS_DIM
-    from app.storage.pool import DemoUsage, Pool
+    from app.storage.pool import DemoUsage
 
     engine = make_engine(db_url)
     try:
@@ -163,10 +165,62 @@ def test_a_populated_pool_upgrades_to_quality_and_moderation_with_nothing_exclud
         assert pool.fill_quality() == 1 and pool.fill_quality() == 0
         (record,) = pool.demonstration_quality()
         assert record["quality"]["return_per_step"] == 2.0
-        assert record["quality"]["action_jitter"] == 0.0 and record["quality"]["score"] == 1.0
+        assert record["quality"]["action_jitter"] == 0.0
+        assert record["quality"]["score"] == pytest.approx(2.0 / BEST_STEP_REWARD)
         pool.exclude("player", 1, operator="op", reason="old player")
         assert pool.excluded_episodes("cluttered") == [1]
         pool.add_checkpoint(1, 2, "/c", demo_usage=DemoUsage(*map(np.array, ([1], [3], [0.3]))))
         assert pool.leaderboard("cluttered")[0].used_in_training == 3
+    finally:
+        pool.close()
+
+
+def test_the_progress_factor_migration_recomputes_the_old_quality_records(db_url):
+    """A record of the earlier formula (an idler's timeout at 0.5) is cleared by the upgrade,
+    and the next fill computes it by the current one (0: the drive lost reward every step)."""
+    import numpy as np
+    from sqlalchemy import text
+
+    from app.game.layout import ACT_DIM, OBS_DIM
+
+    engine = make_engine(db_url)
+    try:
+        migrate.upgrade(engine, "d438fc2f1c5b")
+        with engine.begin() as conn:
+            conn.execute(
+                text(
+                    "INSERT INTO episodes (id, source, world, sim_version, layout_version, "
+                    "outcome, total_return, steps, started_at) VALUES (1, 'crowd', "
+                    "'cluttered', 's', 'l', 'timeout', -6.0, 2, CURRENT_TIMESTAMP)"
+                )
+            )
+            for step in range(2):
+                conn.execute(
+                    text(
+                        "INSERT INTO transitions (episode_id, step, obs, action, reward, "
+                        "next_obs, terminated, truncated) VALUES (1, :step, :o, :a, -3.0, :o, "
+                        "false, false)"
+                    ),
+                    {
+                        "step": step,
+                        "o": np.ones(OBS_DIM, np.float32).tobytes(),
+                        "a": np.zeros(ACT_DIM, np.float32).tobytes(),
+                    },
+                )
+            conn.execute(
+                text(
+                    "INSERT INTO episode_quality (episode_id, return_per_step, proximity_share, "
+                    "action_jitter, score, computed_at) VALUES (1, -3.0, 0, 0, 0.5, "
+                    "CURRENT_TIMESTAMP)"
+                )
+            )
+        assert migrate.upgrade(engine) == migrate.head_revision()
+    finally:
+        engine.dispose()
+    pool = Pool(db_url, worlds=("cluttered",))
+    try:
+        assert pool.episode_scores([1]) == {}
+        assert pool.fill_quality() == 1
+        assert pool.episode_scores([1]) == {1: 0.0}
     finally:
         pool.close()

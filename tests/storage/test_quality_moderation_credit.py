@@ -8,14 +8,16 @@ import pytest
 
 from app.game.config import LaserConfig, RewardConfig
 from app.game.layout import LASER
+from app.storage.quality import BEST_STEP_REWARD
 from app.storage.records import DemoUsage, PoolError, StateConflict, UnknownId
 from tests.storage.helpers import make_steps, start
 
 
-def far_steps(n: int, seed: int = 0) -> dict[str, np.ndarray]:
-    """Steps whose laser sees nothing within the proximity distance."""
+def far_steps(n: int, seed: int = 0, reward: float = BEST_STEP_REWARD / 2) -> dict[str, np.ndarray]:
+    """Steps whose laser sees nothing within the proximity distance, each rewarded ``reward``."""
     steps = make_steps(n, seed)
     steps["next_obs"][:, LASER] = 1.0
+    steps["rewards"][:] = reward
     return steps
 
 
@@ -41,7 +43,7 @@ def test_an_ended_demonstration_gets_its_record_from_the_stored_steps(pool):
     assert q["proximity_share"] == pytest.approx(0.25)
     # |dv| 1, 0, 0 over a range of 1; |dw| 0, 2, 0 over a range of 2: (1 + 1) / 6
     assert q["action_jitter"] == pytest.approx(2 / 6)
-    assert q["score"] == pytest.approx(1.0 * 0.75 * (1 - 2 / 6))
+    assert q["score"] == pytest.approx(1.0 * 0.75 * (1 - 2 / 6) * (1.0 / BEST_STEP_REWARD))
     assert found["player_name"] == "ann" and found["learner"] is None
     assert pool.episode_scores([episode, 999]) == {episode: pytest.approx(q["score"])}
 
@@ -62,6 +64,27 @@ def test_outcome_weighs_the_score_and_the_learners_own_episodes_get_none(pool):
     assert shown["quality"] is None and shown["outcome"] is None
     pool.abort_open_episodes(idle_for_s=0)  # a record comes with any way an episode ends
     assert open_one in pool.episode_scores([open_one])
+
+
+def test_a_drive_the_reward_scores_at_or_below_zero_is_worth_nothing(pool):
+    """The progress factor: an idler (a griefer waiting out the clock) and a drive that spends
+    its steps in the proximity penalty score 0 however steady; a faster clean drive outranks a
+    slower one; the factor stops at 1."""
+    score = {
+        name: pool.episode_scores(
+            [played(pool, "crowd", outcome, far_steps(8, reward=r))]
+        ).popitem()[1]
+        for name, outcome, r in [
+            ("idler", "timeout", -3.0),
+            ("hugger", "arrived", -1.0),
+            ("slow", "arrived", BEST_STEP_REWARD / 4),
+            ("fast", "arrived", BEST_STEP_REWARD / 2),
+            ("beyond", "arrived", 3 * BEST_STEP_REWARD),
+        ]
+    }
+    assert score["idler"] == score["hugger"] == 0.0
+    assert 0 < score["slow"] < score["fast"] and score["slow"] == pytest.approx(score["fast"] / 2)
+    assert score["beyond"] == pytest.approx(score["fast"] * 2) and score["beyond"] <= 1.0
 
 
 def test_player_summary_averages_the_records(pool):
