@@ -183,7 +183,9 @@ def test_crowd_demonstrations_are_recorded_through_the_websocket_then_trained_on
         assert counts["crowd"] >= 150 and counts["scripted"] == 0
         runs = pool.list_runs()
         assert all(r["config"]["demo_sources"] == ["crowd"] for r in runs)
-        assert all("/demos=crowd:expert=1/" in r["config"]["experiment"] for r in runs)
+        tags = {r["config"]["method"]: r["config"]["experiment"] for r in runs}
+        assert "/demos=crowd:expert=1/" in tags["ddpgfd"]
+        assert "/demos=" not in tags["ddpg"]  # no demonstrations: a baseline shared by all
         (fd,) = [r for r in runs if r["preset"] == "ddpgfd"]
         shares = [v for _, v in pool.metrics(fd["id"], ["demo_fraction"])["demo_fraction"]]
         assert max(shares) > 0  # the crowd's steps were sampled as demonstrations
