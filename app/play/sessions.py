@@ -130,6 +130,8 @@ class GameSession:
         self._actor: Actor | None = None
         self._actor_since = math.inf
         self._next_due = -math.inf
+        self._paused = True
+        """No step was due at the last tick for want of input (the schedule waits with it)."""
         self._recorder: EpisodeRecorder | None = None
         self.mission: Mission | None = None
         self.obs: np.ndarray | None = None
@@ -194,10 +196,14 @@ class GameSession:
         if self._actor is None and (
             applied is None or now - self._input_at > self._config.input_timeout_s
         ):
-            # the schedule waits with the robot: a key pressed again starts on a fresh slot
-            # instead of catching up at once on the slots nobody held a key for
-            self._next_due = max(self._next_due, now)
+            self._paused = True
             return None
+        if self._paused:
+            # a key pressed again starts on a slot of its own, taken now (not at the last idle
+            # tick, which a busy tick loop can leave far behind): no catch-up burst on the
+            # slots nobody held a key for, and never sooner than the last step's next slot
+            self._next_due = max(self._next_due, now)
+            self._paused = False
         if now - self._next_due > self._config.max_lag_steps * self._dt:
             self._next_due = now
         if now < self._next_due:
