@@ -107,9 +107,11 @@ class LearnerConfig:
     demo_quality_min: float = 0.0
     """Demonstrations whose episode's quality score (``app.storage.quality``, in [0, 1]) is
     below this are not sampled, nor are those of an episode still open (no score yet); 0
-    samples every one. Off (0) by default for now: issue 14's experiments (the default crowd
-    mix, 30% griefers) decide the default; nothing has measured a threshold yet. Excluded
-    demonstrations (moderation) are never sampled, whatever this says."""
+    samples every one. Off (0) by default: with the default crowd mix at 3 seeds
+    (docs/results/README.md), 0.5 kept 769 of 3,796 steps and two of its three served actors
+    collided (5 and 24 in 100), where 0 gave three collision-free ones; the threshold drops the
+    crashes and slow drives the critic learns caution from. Excluded demonstrations
+    (moderation) are never sampled, whatever this says."""
     demo_quality_bonus: bool = False
     """Scale each demonstration's priority bonus ``per_eps_demo`` by its episode's quality
     score, so a weak drive is replayed about as often as the agent's own steps and a clean
