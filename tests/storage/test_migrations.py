@@ -18,6 +18,25 @@ from app.storage.pool import Pool
 from app.storage.quality import BEST_STEP_REWARD
 
 
+def insert_steps(conn, reward: float, n: int = 2) -> None:
+    """``n`` stored steps of episode 1, in the columns every revision since the first has."""
+    import numpy as np
+    from sqlalchemy import text
+
+    from app.game.layout import ACT_DIM, OBS_DIM
+
+    obs = np.ones(OBS_DIM, np.float32).tobytes()
+    action = np.full(ACT_DIM, 0.5, np.float32).tobytes()
+    for step in range(n):
+        conn.execute(
+            text(
+                "INSERT INTO transitions (episode_id, step, obs, action, reward, next_obs, "
+                "terminated, truncated) VALUES (1, :step, :o, :a, :r, :o, false, false)"
+            ),
+            {"step": step, "o": obs, "a": action, "r": reward},
+        )
+
+
 def test_empty_database_upgrades_to_head_and_matches_the_models(db_url):
     engine = make_engine(db_url)
     try:
@@ -116,14 +135,11 @@ def test_a_populated_pool_upgrades_to_quality_and_moderation_with_nothing_exclud
     import numpy as np
     from sqlalchemy import text
 
-    from app.game.layout import ACT_DIM, OBS_DIM
     from app.storage.pool import DemoUsage
 
     engine = make_engine(db_url)
     try:
         migrate.upgrade(engine, "3c9d41a7e2b6")
-        obs = np.ones(OBS_DIM, np.float32).tobytes()
-        action = np.full(ACT_DIM, 0.5, np.float32).tobytes()
         with engine.begin() as conn:
             conn.execute(
                 text(
@@ -138,15 +154,7 @@ def test_a_populated_pool_upgrades_to_quality_and_moderation_with_nothing_exclud
                     "'human', 1, 'cluttered', 's', 'l', 'arrived', 4.0, 2, CURRENT_TIMESTAMP)"
                 )
             )
-            for step in range(2):
-                conn.execute(
-                    text(
-                        "INSERT INTO transitions (episode_id, step, obs, action, reward, "
-                        "next_obs, terminated, truncated) VALUES (1, :step, :o, :a, 2.0, :o, "
-                        "false, false)"
-                    ),
-                    {"step": step, "o": obs, "a": action},
-                )
+            insert_steps(conn, reward=2.0)
             conn.execute(
                 text(
                     "INSERT INTO training_runs (id, world, preset, config, status, step, "
@@ -178,10 +186,7 @@ def test_a_populated_pool_upgrades_to_quality_and_moderation_with_nothing_exclud
 def test_the_progress_factor_migration_recomputes_the_old_quality_records(db_url):
     """A record of the earlier formula (an idler's timeout at 0.5) is cleared by the upgrade,
     and the next fill computes it by the current one (0: the drive lost reward every step)."""
-    import numpy as np
     from sqlalchemy import text
-
-    from app.game.layout import ACT_DIM, OBS_DIM
 
     engine = make_engine(db_url)
     try:
@@ -194,19 +199,7 @@ def test_the_progress_factor_migration_recomputes_the_old_quality_records(db_url
                     "'cluttered', 's', 'l', 'timeout', -6.0, 2, CURRENT_TIMESTAMP)"
                 )
             )
-            for step in range(2):
-                conn.execute(
-                    text(
-                        "INSERT INTO transitions (episode_id, step, obs, action, reward, "
-                        "next_obs, terminated, truncated) VALUES (1, :step, :o, :a, -3.0, :o, "
-                        "false, false)"
-                    ),
-                    {
-                        "step": step,
-                        "o": np.ones(OBS_DIM, np.float32).tobytes(),
-                        "a": np.zeros(ACT_DIM, np.float32).tobytes(),
-                    },
-                )
+            insert_steps(conn, reward=-3.0)
             conn.execute(
                 text(
                     "INSERT INTO episode_quality (episode_id, return_per_step, proximity_share, "
