@@ -182,29 +182,35 @@ def parse(raw: str | bytes | None, config: PlayConfig) -> Message:
 
 
 class FloodGate:
-    """Sliding one-second windows of a connection's messages: frames beyond
-    ``flood_limit_per_s`` admitted ones are dropped (a steady sender above the rate still gets
-    that many through every second), and at ``flood_disconnect_per_s`` frames of any kind the
-    connection is closed."""
+    """A connection's message budget. Admitted frames come from a token bucket of
+    ``flood_limit_per_s`` (burst and refill per second); frames beyond it are dropped.
+    A bucket, not a one-second window: a steady sender above the rate gets its admitted
+    frames evenly spaced, where a window admits a burst and then leaves a gap of up to a
+    quarter second each second, long enough with a busy server to pass
+    ``input_timeout_s`` and halt the robot. At ``flood_disconnect_per_s`` frames of any
+    kind in a sliding second the connection is closed."""
 
     def __init__(self, config: PlayConfig, clock=time.monotonic) -> None:
         self._config = config
         self._clock = clock
         self._all: deque[float] = deque()
-        self._admitted: deque[float] = deque()
+        self._tokens = float(config.flood_limit_per_s)
+        self._refilled_at = clock()
 
     def admit(self) -> bool | None:
         """True: handle the frame; False: drop it; None: disconnect the client."""
         now = self._clock()
-        for window in (self._all, self._admitted):
-            while window and now - window[0] >= 1.0:
-                window.popleft()
+        while self._all and now - self._all[0] >= 1.0:
+            self._all.popleft()
         self._all.append(now)
         if len(self._all) >= self._config.flood_disconnect_per_s:
             return None
-        if len(self._admitted) >= self._config.flood_limit_per_s:
+        rate = self._config.flood_limit_per_s
+        self._tokens = min(rate, self._tokens + (now - self._refilled_at) * rate)
+        self._refilled_at = now
+        if self._tokens < 1.0:
             return False
-        self._admitted.append(now)
+        self._tokens -= 1.0
         return True
 
 

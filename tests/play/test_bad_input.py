@@ -70,6 +70,21 @@ def test_flood_gate_drops_then_disconnects():
         assert all(fresh.admit() for _ in range(GAME.flood_limit_per_s))
 
 
+def test_flood_gate_spaces_a_steady_fast_senders_frames_evenly():
+    """25 frames a second for 10 s: after the first burst, admitted frames are never further
+    apart than two refills, far inside the input timeout (the robot never halts)."""
+    now = [0.0]
+    gate = protocol.FloodGate(GAME, clock=lambda: now[0])
+    admitted = []
+    for frame in range(250):
+        now[0] = frame * 0.04
+        if gate.admit():
+            admitted.append(now[0])
+    gaps = np.diff(admitted)
+    assert gaps.max() <= 2.0 / GAME.flood_limit_per_s + 1e-9 < GAME.input_timeout_s
+    assert len(admitted) == pytest.approx(GAME.flood_limit_per_s * 10, abs=GAME.flood_limit_per_s)
+
+
 async def _joined(base: str, name: str) -> GameClient:
     client = GameClient(base, create_player(base, name)["token"])
     await client.connect()
