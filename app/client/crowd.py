@@ -27,7 +27,6 @@ import statistics
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -110,6 +109,11 @@ class CrowdProgress:
     started: float = field(default_factory=time.monotonic)
     steps: int = 0
     outcomes: Counter = field(default_factory=Counter)
+    budget: int | None = None
+    """Steps the whole crowd plays before every player leaves (None: no limit)."""
+
+    def spent(self) -> bool:
+        return self.budget is not None and self.steps >= self.budget
 
     def line(self, players: int, missions: int) -> str:
         elapsed = time.monotonic() - self.started
@@ -184,10 +188,12 @@ class Seat:
 
 async def drive_mission(seat: Seat, persona: Persona, mind: Mind, rng: np.random.Generator) -> str:
     """Look, decide, press one reaction later, until the mission ends or the player leaves;
-    returns the outcome (``quit`` when it left)."""
+    returns the outcome (``quit`` when it left: a quitter's whim, or the crowd's step budget
+    spent, as when a recording closes while people are mid-mission)."""
     while not seat.over:
         seat.check()
-        if mind.quit_after is not None and seat.mission_steps >= mind.quit_after:
+        quits = mind.quit_after is not None and seat.mission_steps >= mind.quit_after
+        if quits or seat.progress.spent():
             await seat.keyboard.release_all()
             await asyncio.sleep(LEAVE_DRAIN_S)
             return "quit"
@@ -210,11 +216,10 @@ async def play_player(
     world: str,
     missions: int,
     progress: CrowdProgress,
-    enough: Callable[[], bool] | None = None,
     views: bool = False,
     bot_token: str | None = None,
 ) -> PlayerResult:
-    """One synthetic player: up to ``missions`` missions (fewer once ``enough()``)."""
+    """One synthetic player: up to ``missions`` missions (fewer once the budget is spent)."""
     rng = np.random.default_rng(seed)
     result = PlayerResult(index, persona.name)
     await asyncio.sleep(float(rng.uniform(0.0, ARRIVAL_S)))
@@ -224,7 +229,7 @@ async def play_player(
     view: ViewWatcher | None = None
     try:
         while len(result.outcomes) < missions:
-            if enough is not None and await asyncio.to_thread(enough):
+            if progress.spent():
                 break
             if seat is None:
                 client = await join(url, info["token"], world, fields, rng)
@@ -313,13 +318,16 @@ async def play_crowd(
     seed: int = 0,
     views: bool = False,
     bot_token: str | None = None,
-    enough: Callable[[], bool] | None = None,
+    steps: int | None = None,
     progress_s: float = 5.0,
 ) -> CrowdRun:
-    """``players`` players of ``mix`` at once, ``missions`` each (or until ``enough()``)."""
+    """``players`` players of ``mix`` at once, ``missions`` each, or until the crowd has
+    played ``steps`` steps: then each leaves mid-mission (a few steps in flight still land,
+    about one reaction time's worth per player), so a recording's size is what was asked
+    for, not that plus every player's unfinished mission."""
     names = assign(mix, players, np.random.default_rng([seed, players]))
     before = await asyncio.to_thread(stored_crowd_steps, url, world)
-    progress = CrowdProgress()
+    progress = CrowdProgress(budget=steps)
 
     async def report() -> None:
         while True:
@@ -338,7 +346,6 @@ async def play_crowd(
                     world=world,
                     missions=missions,
                     progress=progress,
-                    enough=enough,
                     views=views,
                     bot_token=bot_token,
                 )
@@ -401,6 +408,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
         f"(default {format_mix(DEFAULT_MIX)})",
     )
     parser.add_argument("--episodes", type=int, default=1, help="missions per player")
+    parser.add_argument(
+        "--steps", type=int, default=None,
+        help="stop once the crowd has played this many steps (players leave mid-mission)",
+    )  # fmt: skip
     parser.add_argument("--world", default="cluttered", help="world to play in")
     parser.add_argument("--seed", type=int, default=0, help="seed of personas and choices")
     parser.add_argument(
@@ -415,8 +426,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def check_args(args: argparse.Namespace) -> dict[str, float]:
     """Bad input at the CLI boundary: raises ``ValueError`` saying which flag and why."""
-    for name in ("players", "episodes"):
-        if getattr(args, name) < 1:
+    for name in ("players", "episodes", "steps"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
             raise ValueError(f"--{name} must be at least 1, got {getattr(args, name)}")
     return parse_mix(args.mix)
 
@@ -433,6 +444,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             views=args.views,
             bot_token=args.bot_token,
+            steps=args.steps,
         )
     )
     print("\n".join(summary_lines(result)))

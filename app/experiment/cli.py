@@ -44,6 +44,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--demo-steps", type=int, default=None,
         help="with --demos crowd[:MIX]: crowd demonstration steps to record (default 1000)",
     )  # fmt: skip
+    parser.add_argument(
+        "--exclude-persona", dest="excluded_personas", action="append", default=[],
+        metavar="PERSONA",
+        help="with --demos crowd:MIX: once recorded, exclude every player of this persona "
+        "from training by moderation, as an operator would (repeatable; a pool of its own)",
+    )  # fmt: skip
     parser.add_argument("--jobs", type=int, default=None, help="learners at once (default: cores)")
     parser.add_argument(
         "--data-dir", type=Path, default=None, help="default: data/experiment-<world>"
@@ -69,6 +75,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from app.bench import machine_summary
+    from app.client.personas import parse_mix
     from app.experiment import recording, runner
     from app.experiment.figures import write_figures
     from app.experiment.report import ReportConfig, summarize
@@ -83,9 +90,17 @@ def run(args: argparse.Namespace) -> int:
     crowd_mix = demos if isinstance(demos, str) else None
     if crowd_mix is None and args.demo_steps is not None:
         raise ValueError("--demo-steps goes with --demos crowd[:MIX]; --demos N says how many")
+    excluded = tuple(dict.fromkeys(args.excluded_personas))
+    if excluded and crowd_mix is None:
+        raise ValueError("--exclude-persona goes with --demos crowd:MIX")
+    absent = [p for p in excluded if crowd_mix and p not in parse_mix(crowd_mix)]
+    if absent:
+        raise ValueError(f"--exclude-persona {absent[0]!r}: no such persona in the mix")
     demo_steps = runner.ExperimentConfig.demo_transitions
     demo_steps = demo_steps if args.demo_steps is None else args.demo_steps
-    slug = runner.ExperimentConfig(args.world, 1, 1, Path("."), crowd_mix=crowd_mix).name
+    slug = runner.ExperimentConfig(
+        args.world, 1, 1, Path("."), crowd_mix=crowd_mix, excluded_personas=excluded
+    ).name
     defaults = runner.ExperimentConfig(world=args.world, seeds=1, steps=1, data_dir=Path("."))
     config = runner.ExperimentConfig(
         world=args.world,
@@ -94,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
         eval_every=args.eval_every or eval_every,
         demo_transitions=demo_steps if crowd_mix else demos,
         crowd_mix=crowd_mix,
+        excluded_personas=excluded,
         jobs=args.jobs or defaults.jobs,
         data_dir=(args.data_dir or Path("data") / f"experiment-{slug}").resolve(),
         learner_overrides=tuple(args.overrides),
@@ -113,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
         jobs = runner.find_or_create_runs(config, pool)
         if not args.report_only:
             demos = recording.record_demonstrations(config, pool)
+            recording.exclude_personas(config, pool)
             runner.train_all(config, pool, jobs)
         records = runner.collect(pool, jobs)
     finally:

@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from app import launch
 from app.experiment.runner import ExperimentConfig, experiment_settings, log
 from app.storage.pool import Pool
+from app.storage.records import StateConflict
 
 
 @contextlib.contextmanager
@@ -33,10 +34,33 @@ def record_demonstrations(config: ExperimentConfig, pool: Pool) -> int:
     log(f"recording {config.demo_transitions - have} {source} steps through the game websocket")
     with game_server(config) as url:
         asyncio.run(
-            _crowd_until(config, pool, url) if config.crowd_mix else _play_until(config, pool, url)
+            _crowd_until(config, pool, url, config.demo_transitions - have)
+            if config.crowd_mix
+            else _play_until(config, pool, url)
         )
     # The server stores steps in batches; its shutdown flushed them.
     return pool.counts_by_source(config.world).get(source, 0)
+
+
+def exclude_personas(config: ExperimentConfig, pool: Pool) -> int:
+    """Exclude every crowd player of ``config.excluded_personas`` from training, through the
+    moderation an operator uses (an audit entry each); returns how many players are out.
+    Again after a restart: a player excluded already is left as it is."""
+    excluded = 0
+    for player, persona in sorted(pool.crowd_personas(config.world).items()):
+        if persona not in config.excluded_personas:
+            continue
+        with contextlib.suppress(StateConflict):  # excluded by an earlier start of this one
+            pool.exclude(
+                "player",
+                player,
+                operator="navcoach experiment",
+                reason=f"persona {persona} (--exclude-persona)",
+            )
+        excluded += 1
+    if config.excluded_personas:
+        log(f"{excluded} crowd players of {', '.join(config.excluded_personas)} excluded")
+    return excluded
 
 
 def _enough(config: ExperimentConfig, pool: Pool) -> bool:
@@ -44,8 +68,10 @@ def _enough(config: ExperimentConfig, pool: Pool) -> bool:
     return have >= config.demo_transitions
 
 
-async def _crowd_until(config: ExperimentConfig, pool: Pool, url: str) -> None:
-    """``navcoach crowd`` players of the mix until the pool holds enough crowd steps."""
+async def _crowd_until(config: ExperimentConfig, pool: Pool, url: str, missing: int) -> None:
+    """``navcoach crowd`` players of the mix until they have played ``missing`` steps
+    (they leave mid-mission then: a dose of 1,000 steps is about 1,000, not 1,000 plus ten
+    players' unfinished missions, which made it 3,700-4,200)."""
     from app.client.crowd import play_crowd, summary_lines
     from app.client.personas import parse_mix
 
@@ -56,7 +82,7 @@ async def _crowd_until(config: ExperimentConfig, pool: Pool, url: str) -> None:
         config.crowd_players,
         CROWD_MISSIONS_MAX,
         world=config.world,
-        enough=lambda: _enough(config, pool),
+        steps=missing,
         progress_s=config.status_every_s,
     )
     for line in summary_lines(run):

@@ -23,10 +23,10 @@ from app import launch
 from app.experiment.report import BASELINE, COLLAPSE_METRICS, METHODS, RunRecord
 from app.settings import Settings
 from app.storage.checkpoint_ranking import candidates
+from app.storage.models import CROWD_SOURCE
 from app.storage.pool import Pool
 
 DEMO_SOURCE = "scripted"
-CROWD_SOURCE = "crowd"
 
 
 @dataclass(frozen=True)
@@ -112,6 +112,10 @@ class ExperimentConfig:
     crowd_mix: str | None = None
     """Record the demonstrations with ``navcoach crowd`` players of this mix (canonical text,
     ``app.client.personas.format_mix``) instead of the scripted demonstrator; None: scripted."""
+    excluded_personas: tuple[str, ...] = ()
+    """Crowd personas an operator keeps out of training: once recorded, every player of
+    them is excluded by moderation (their steps stay in the pool), as an operator who
+    spotted the griefers would."""
     crowd_players: int = 10
     """Crowd players recording at once: ten, so every 10% share of a mix has a player."""
     eval_every: int = 2500
@@ -152,6 +156,8 @@ class ExperimentConfig:
     def _tag(self, crowd_mix: str | None) -> str:
         extra = ",".join(self.learner_overrides)
         crowd = f"/demos=crowd:{crowd_mix}" if crowd_mix else ""
+        if crowd_mix and self.excluded_personas:
+            crowd += "/excluded=" + "+".join(self.excluded_personas)
         return f"{self.world}/steps={self.steps}/eval={self.eval_every}{crowd}" + (
             f"/{extra}" if extra else ""
         )
@@ -161,7 +167,8 @@ class ExperimentConfig:
         """The results page's and figures' name: the world, plus the mix of a crowd one."""
         if not self.crowd_mix:
             return self.world
-        return f"{self.world}-crowd-" + self.crowd_mix.replace("=", "").replace(",", "-")
+        name = f"{self.world}-crowd-" + self.crowd_mix.replace("=", "").replace(",", "-")
+        return name + "".join(f"-without-{p}" for p in self.excluded_personas)
 
     def demo_text(self) -> str:
         """What recorded the demonstrations, for the results page."""
@@ -173,6 +180,9 @@ class ExperimentConfig:
         return (
             f"crowd steps recorded through the game websocket by `navcoach crowd` keyboard "
             f"players of the mix `{self.crowd_mix}` (labelled `crowd`)"
+        ) + "".join(
+            f"; every `{p}` player excluded from training by moderation (the steps stay stored)"
+            for p in self.excluded_personas
         )
 
     @property

@@ -34,6 +34,7 @@ NAME_MAX = 32
 SOURCES = ("human", "scripted", "crowd", "agent", "eval")
 """Who produced an episode: a player, the scripted demonstrator, a synthetic keyboard player
 (``navcoach crowd``, its persona in the episode's ``meta``), self-play, or an evaluation."""
+CROWD_SOURCE = "crowd"
 DEMO_SOURCES = ("human", "scripted", "crowd")
 """Sources whose steps the learner can keep as permanent demonstrations."""
 DEFAULT_DEMO_SOURCES = ("human", "scripted")

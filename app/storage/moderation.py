@@ -13,7 +13,7 @@ from sqlalchemy import func, insert, or_, select, update
 
 from app.storage import validation
 from app.storage.base import EPISODES, MODERATION, PLAYERS, PoolBase, iso, max_len, now
-from app.storage.models import MODERATION_TARGETS
+from app.storage.models import CROWD_SOURCE, MODERATION_TARGETS
 from app.storage.quality import LEARNER_SOURCES
 from app.storage.records import StateConflict, UnknownId
 
@@ -90,6 +90,19 @@ class ModerationRecords(PoolBase):
                 select(func.count(), func.coalesce(func.max(MODERATION.c.id), 0))
             ).one()
         return int(count), int(newest)
+
+    def crowd_personas(self, world: str) -> dict[int, str]:
+        """Each player of ``world``'s crowd episodes and the persona it declared at the join
+        (``navcoach crowd``'s synthetic players): what an operator excludes a persona by."""
+        query = select(EPISODES.c.player_id, EPISODES.c.meta).where(
+            EPISODES.c.world == self._world(world), EPISODES.c.source == CROWD_SOURCE
+        )
+        with self.engine.connect() as conn:
+            return {
+                int(player): str(meta["persona"])
+                for player, meta in conn.execute(query)
+                if player is not None and meta and "persona" in meta
+            }
 
     def excluded_episodes(self, world: str) -> list[int]:
         """Ids of the demonstration episodes of ``world`` kept out of training: flagged

@@ -58,6 +58,25 @@ def test_a_quitter_leaves_mid_mission_and_comes_back_for_the_next(live):
     assert sum(e["steps"] for e in episodes) == result.steps
 
 
+def test_a_step_budget_ends_the_recording_mid_mission_near_the_budget(tmp_path):
+    """Players leave mid-mission once the crowd has played its budget: a recording holds
+    what was asked for, plus at most one reaction time and a key release per player."""
+    budget, players = 60, 2
+    with running_server(tmp_path, max_players=players, env_config=EnvConfig(max_steps=400)) as (
+        base,
+        app,
+    ):
+        run = asyncio.run(
+            play_crowd(base, {"expert": 1.0}, players, 100, steps=budget, progress_s=1.0)
+        )
+        assert [p.error for p in run.players] == [None] * players
+        assert budget <= run.steps <= budget + players * 10, run.steps
+        assert run.stored == run.steps
+        assert all(p.outcomes[-1] == "quit" for p in run.players)
+        episodes = crowd_episodes(app.state.pool, players)
+        assert "aborted" in {e["outcome"] for e in episodes}
+
+
 def test_the_command_plays_and_checks_the_pool_and_needs_the_token_where_asked(tmp_path, capsys):
     with running_server(
         tmp_path,

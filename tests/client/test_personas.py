@@ -43,7 +43,7 @@ def test_a_bad_mix_is_a_clear_cli_error(text, problem, capsys):
     assert problem in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("flag", ["--players", "--episodes"])
+@pytest.mark.parametrize("flag", ["--players", "--episodes", "--steps"])
 def test_no_players_or_no_missions_is_a_cli_error(flag, capsys):
     assert main(["crowd", flag, "0"]) == 2
     assert f"{flag} must be at least 1" in capsys.readouterr().err

@@ -115,6 +115,8 @@ def test_bad_methods_are_refused_with_the_valid_ones(tmp_path, methods, message)
         (["--demos", "lots"], "--demos expects N (scripted steps) or crowd"),
         (["--demos", "100", "--demo-steps", "50"], "--demo-steps goes with --demos crowd"),
         (["--demos", "crowd", "--demo-steps", "0"], "demo_transitions must be at least 1"),
+        (["--demos", "100", "--exclude-persona", "griefer"], "goes with --demos crowd:MIX"),
+        (["--demos", "crowd:expert=1", "--exclude-persona", "griefer"], "no such persona"),
     ],
 )
 def test_bad_demonstrations_are_refused(tmp_path, demos, message):
@@ -162,10 +164,13 @@ def test_a_crowd_experiment_shares_the_baseline_but_not_the_demonstration_runs(t
 
 @pytest.mark.slow
 def test_crowd_demonstrations_are_recorded_through_the_websocket_then_trained_on(tmp_path):
+    """A crowd of experts and griefers records about its budget of steps, the griefers are
+    excluded by moderation, and the demonstration run samples only the experts' steps."""
     data, out = tmp_path / "exp", tmp_path / "results"
     argv = [
         sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered",
-        "--seeds", "1", "--steps", "200", "--eval-every", "200", "--demos", "crowd:expert=1",
+        "--seeds", "1", "--steps", "200", "--eval-every", "200",
+        "--demos", "crowd:expert=0.5,griefer=0.5", "--exclude-persona", "griefer",
         "--demo-steps", "150", "--jobs", "2", "--data-dir", str(data), "--out", str(out),
         "--methods", "ddpg,ddpgfd", "--set", "hidden=32", "--set", "batch_size=32",
         "--set", "learning_starts=100", "--set", "eval_missions=1", "--set", "heartbeat_s=0.5",
@@ -174,21 +179,31 @@ def test_crowd_demonstrations_are_recorded_through_the_websocket_then_trained_on
     done = subprocess.run(argv, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "The pool's crowd steps grew by" in done.stderr and "(equal)" in done.stderr
-    text = (out / "cluttered-crowd-expert1.md").read_text()
+    text = (out / "cluttered-crowd-expert0.5-griefer0.5-without-griefer.md").read_text()
     assert "crowd steps recorded through the game websocket by `navcoach crowd`" in text
+    assert "every `griefer` player excluded from training by moderation" in text
     assert not (out / "cluttered.md").exists()
     pool = Pool.from_url(f"sqlite:///{data / 'navcoach.db'}")
     try:
         counts = pool.counts_by_source("cluttered")
-        assert counts["crowd"] >= 150 and counts["scripted"] == 0
+        # the budget, plus what was in flight when the ten players left (a reaction each)
+        assert 150 <= counts["crowd"] <= 150 + 10 * 10 and counts["scripted"] == 0
+        personas = pool.crowd_personas("cluttered")
+        griefers = {p for p, persona in personas.items() if persona == "griefer"}
+        experts = set(personas) - griefers
+        audit = pool.moderation_log(target="player")
+        assert {e["target_id"] for e in audit} == griefers and experts
+        assert {e["operator"] for e in audit} == {"navcoach experiment"}
         runs = pool.list_runs()
         assert all(r["config"]["demo_sources"] == ["crowd"] for r in runs)
         tags = {r["config"]["method"]: r["config"]["experiment"] for r in runs}
-        assert "/demos=crowd:expert=1/" in tags["ddpgfd"]
+        assert "/demos=crowd:expert=0.5,griefer=0.5/excluded=griefer/" in tags["ddpgfd"]
         assert "/demos=" not in tags["ddpg"]  # no demonstrations: a baseline shared by all
         (fd,) = [r for r in runs if r["preset"] == "ddpgfd"]
         shares = [v for _, v in pool.metrics(fd["id"], ["demo_fraction"])["demo_fraction"]]
         assert max(shares) > 0  # the crowd's steps were sampled as demonstrations
+        sampled = {p for c in pool.run_credit(fd["id"]) for p in c["players"]}
+        assert sampled and sampled <= experts  # never a griefer's
     finally:
         pool.close()
 
