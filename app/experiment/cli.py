@@ -50,6 +50,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="with --demos crowd:MIX: once recorded, exclude every player of this persona "
         "from training by moderation, as an operator would (repeatable; a pool of its own)",
     )  # fmt: skip
+    parser.add_argument(
+        "--crowd-players", type=int, default=None,
+        help="with --demos crowd[:MIX]: players recording at once (default 10; fewer for a "
+        "small dose, so that their missions end before the recording does)",
+    )  # fmt: skip
     parser.add_argument("--jobs", type=int, default=None, help="learners at once (default: cores)")
     parser.add_argument(
         "--data-dir", type=Path, default=None, help="default: data/experiment-<world>"
@@ -90,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     crowd_mix = demos if isinstance(demos, str) else None
     if crowd_mix is None and args.demo_steps is not None:
         raise ValueError("--demo-steps goes with --demos crowd[:MIX]; --demos N says how many")
+    if crowd_mix is None and args.crowd_players is not None:
+        raise ValueError("--crowd-players goes with --demos crowd[:MIX]")
     excluded = tuple(dict.fromkeys(args.excluded_personas))
     if excluded and crowd_mix is None:
         raise ValueError("--exclude-persona goes with --demos crowd:MIX")
@@ -110,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
         demo_transitions=demo_steps if crowd_mix else demos,
         crowd_mix=crowd_mix,
         excluded_personas=excluded,
+        crowd_players=defaults.crowd_players if args.crowd_players is None else args.crowd_players,
         jobs=args.jobs or defaults.jobs,
         data_dir=(args.data_dir or Path("data") / f"experiment-{slug}").resolve(),
         learner_overrides=tuple(args.overrides),
@@ -118,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     )
     if len({m.name for m in config.methods}) != len(config.methods):
         raise ValueError("--variant names must differ from each other")
-    for name in ("seeds", "steps", "eval_every", "demo_transitions", "jobs"):
+    for name in ("seeds", "steps", "eval_every", "demo_transitions", "crowd_players", "jobs"):
         if getattr(config, name) < 1:
             raise ValueError(f"{name} must be at least 1, got {getattr(config, name)}")
     config.data_dir.mkdir(parents=True, exist_ok=True)

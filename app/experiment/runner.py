@@ -117,7 +117,9 @@ class ExperimentConfig:
     them is excluded by moderation (their steps stay in the pool), as an operator who
     spotted the griefers would."""
     crowd_players: int = 10
-    """Crowd players recording at once: ten, so every 10% share of a mix has a player."""
+    """Crowd players recording at once: ten, so every 10% share of a mix has a player. A
+    recording ends mid-mission for each of them, so a small dose wants fewer: 1,000 steps
+    by ten players are ten mission starts of 100 steps and not one arrival."""
     eval_every: int = 2500
     eval_missions: int = 20
     jobs: int = max(1, os.cpu_count() or 1)
@@ -179,7 +181,8 @@ class ExperimentConfig:
             )
         return (
             f"crowd steps recorded through the game websocket by `navcoach crowd` keyboard "
-            f"players of the mix `{self.crowd_mix}` (labelled `crowd`)"
+            f"players of the mix `{self.crowd_mix}`, {self.crowd_players} at once "
+            "(labelled `crowd`)"
         ) + "".join(
             f"; every `{p}` player excluded from training by moderation (the steps stay stored)"
             for p in self.excluded_personas

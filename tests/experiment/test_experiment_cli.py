@@ -116,6 +116,8 @@ def test_bad_methods_are_refused_with_the_valid_ones(tmp_path, methods, message)
         (["--demos", "100", "--demo-steps", "50"], "--demo-steps goes with --demos crowd"),
         (["--demos", "crowd", "--demo-steps", "0"], "demo_transitions must be at least 1"),
         (["--demos", "100", "--exclude-persona", "griefer"], "goes with --demos crowd:MIX"),
+        (["--demos", "100", "--crowd-players", "2"], "--crowd-players goes with --demos crowd"),
+        (["--demos", "crowd", "--crowd-players", "0"], "crowd_players must be at least 1"),
         (["--demos", "crowd:expert=1", "--exclude-persona", "griefer"], "no such persona"),
     ],
 )
@@ -171,7 +173,8 @@ def test_crowd_demonstrations_are_recorded_through_the_websocket_then_trained_on
         sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered",
         "--seeds", "1", "--steps", "200", "--eval-every", "200",
         "--demos", "crowd:expert=0.5,griefer=0.5", "--exclude-persona", "griefer",
-        "--demo-steps", "150", "--jobs", "2", "--data-dir", str(data), "--out", str(out),
+        "--demo-steps", "150", "--crowd-players", "4", "--jobs", "2",
+        "--data-dir", str(data), "--out", str(out),
         "--methods", "ddpg,ddpgfd", "--set", "hidden=32", "--set", "batch_size=32",
         "--set", "learning_starts=100", "--set", "eval_missions=1", "--set", "heartbeat_s=0.5",
         "--set", "final_eval_missions=1",
@@ -186,8 +189,8 @@ def test_crowd_demonstrations_are_recorded_through_the_websocket_then_trained_on
     pool = Pool.from_url(f"sqlite:///{data / 'navcoach.db'}")
     try:
         counts = pool.counts_by_source("cluttered")
-        # the budget, plus what was in flight when the ten players left (a reaction each)
-        assert 150 <= counts["crowd"] <= 150 + 10 * 10 and counts["scripted"] == 0
+        # the budget, plus what was in flight when the four players left (a reaction each)
+        assert 150 <= counts["crowd"] <= 150 + 4 * 10 and counts["scripted"] == 0
         personas = pool.crowd_personas("cluttered")
         griefers = {p for p, persona in personas.items() if persona == "griefer"}
         experts = set(personas) - griefers
