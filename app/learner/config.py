@@ -35,6 +35,16 @@ class LearnerConfig:
     """Adam learning rate of the critic (paper: 1e-4)."""
     gamma: float = 0.90
     """Discount factor (released code: 0.90)."""
+    crash_bootstrap_penalty: float = 0.0
+    """Bootstrap a collision as if the crashed robot went on paying this penalty every step:
+    a collision's TD target gains ``gamma * p / (1 - gamma)`` (a terminal step with a
+    negative reward is a collision; an arrival's is positive). Why: with the paper's reward
+    (-100 a step within 0.5 m of an obstacle, -200 once for the collision that ends the
+    episode) and gamma 0.9, four steps in that zone are worth less than the crash even with
+    the best future after them (-100 x 3.44 + 0.66 x 109 = -272 < -200), so the critic values
+    driving into an obstacle above a slow escape; at -100 (the proximity penalty) a crash
+    costs as much as staying in the zone for good (-1,100 here). Stored and reported rewards
+    stay the paper's; 0 is the paper's method."""
     reward_scale: float = 1.0
     """Factor on every reward in the TD target, for the reward-scale ablation. The pool keeps
     the unscaled rewards and the reported step rewards are unscaled; Q values (and the mean Q
@@ -249,6 +259,16 @@ class LearnerConfig:
                 raise LearnerConfigError(
                     f"learner config field {name!r} must be in [0, 1], got {getattr(self, name)!r}"
                 )
+        if self.crash_bootstrap_penalty > 0:
+            raise LearnerConfigError(
+                "learner config field 'crash_bootstrap_penalty' is a penalty: it must be <= 0, "
+                f"got {self.crash_bootstrap_penalty!r}"
+            )
+        if self.crash_bootstrap_penalty and self.gamma >= 1.0:
+            raise LearnerConfigError(
+                "learner config field 'crash_bootstrap_penalty' needs gamma < 1 (its value is "
+                "p / (1 - gamma))"
+            )
         if self.per_eps <= 0:
             raise LearnerConfigError(
                 f"learner config field 'per_eps' must be > 0 so every transition can be "
@@ -288,6 +308,14 @@ class LearnerConfig:
 
     def replace(self, **changes: Any) -> LearnerConfig:
         return self.from_dict({**self.to_dict(), **changes})
+
+    @property
+    def crash_value(self) -> float:
+        """What a collision bootstraps in the TD target, in scaled reward units: the value of
+        paying ``crash_bootstrap_penalty`` every step for good (0 when off)."""
+        if not self.crash_bootstrap_penalty:
+            return 0.0
+        return self.crash_bootstrap_penalty * self.reward_scale / (1.0 - self.gamma)
 
 
 def _field_types() -> dict[str, type]:

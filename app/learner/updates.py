@@ -1,7 +1,8 @@
 """One gradient step of DDPG / DDPGfD / TD3 on a sampled batch, two ways that compute the same.
 
 The step (REFERENCE.md sections 1 and 5):
-- TD target ``y = r * reward_scale + gamma * (1 - terminated) * min_k Q'_k(s', a')`` with
+- TD target ``y = r * reward_scale + gamma * (1 - terminated) * min_k Q'_k(s', a')`` (a
+  collision plus ``gamma * crash_bootstrap_penalty / (1 - gamma)`` when that is set) with
   ``a' = clip(pi'(s') + clip(N(0, target_noise), +-target_noise_clip) * half_range)``; the min
   runs over one critic (DDPG) or two (``twin_critics``, clipped double-Q). Bootstrapping stops
   at ``terminated`` and goes on through ``truncated`` (a time limit is not a terminal state).
@@ -55,10 +56,19 @@ class UpdateStats(NamedTuple):
 
 
 def td_target(
-    rewards: torch.Tensor, next_q: torch.Tensor, terminated: torch.Tensor, gamma: float
+    rewards: torch.Tensor,
+    next_q: torch.Tensor,
+    terminated: torch.Tensor,
+    gamma: float,
+    crash_value: float = 0.0,
 ) -> torch.Tensor:
-    """``r + gamma * (1 - terminated) * Q'(s', pi'(s'))``; truncation still bootstraps."""
-    return rewards + gamma * (1.0 - terminated) * next_q
+    """``r + gamma * (1 - terminated) * Q'(s', pi'(s'))``; truncation still bootstraps; a
+    collision (terminated with a negative reward; an arrival's is positive) bootstraps
+    ``crash_value`` instead of nothing (``LearnerConfig.crash_value``)."""
+    target = rewards + gamma * (1.0 - terminated) * next_q
+    if crash_value:
+        target = target + gamma * crash_value * terminated * (rewards < 0)
+    return target
 
 
 def soft_update(target: list[torch.Tensor], source: list[torch.Tensor], tau: float) -> None:
@@ -173,7 +183,11 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
                 [t(batch.next_obs, next_pi).float() for t in agent.critic_targets]
             ).amin(0)
             target = td_target(
-                batch.rewards * cfg.reward_scale, next_q, batch.terminated, cfg.gamma
+                batch.rewards * cfg.reward_scale,
+                next_q,
+                batch.terminated,
+                cfg.gamma,
+                cfg.crash_value,
             )
         actions = batch.actions.clone().requires_grad_(True)
         qs = [critic(batch.obs, actions).float() for critic in agent.critics]
@@ -227,7 +241,9 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
         next_q = torch.stack(
             [backprop.critic_forward(t, batch.next_obs, next_pi).q for t in agent.critic_targets]
         ).amin(0)
-        target = td_target(batch.rewards * cfg.reward_scale, next_q, batch.terminated, cfg.gamma)
+        target = td_target(
+            batch.rewards * cfg.reward_scale, next_q, batch.terminated, cfg.gamma, cfg.crash_value
+        )
 
         passes = [backprop.critic_forward(c, batch.obs, batch.actions) for c in agent.critics]
         units = [

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from app.learner.config import LearnerConfig
+from app.learner.config import LearnerConfig, LearnerConfigError
 from app.learner.ddpg import DDPGAgent
 from app.learner.networks import Actor, Critic
 from app.learner.replay import Batch, ReplayBuffer
@@ -64,6 +64,31 @@ def test_target_stops_at_terminated_and_bootstraps_through_truncated():
         gamma=0.9,
     )
     np.testing.assert_allclose(y.numpy(), [1.0, 1.0 + 0.9 * 10.0])
+
+
+def test_a_collision_bootstraps_the_crash_value_and_nothing_else_changes():
+    """Rows: a collision, an arrival, a step on the way (the config's reasons: -100 a step for
+    good at gamma 0.9 is -1,000, so the collision's target is -200 + 0.9 x -1,000)."""
+    cfg = LearnerConfig(crash_bootstrap_penalty=-100.0, gamma=0.9)
+    assert cfg.crash_value == pytest.approx(-1000.0)
+    assert LearnerConfig().crash_value == 0.0
+    rewards = torch.tensor([-200.0, 100.0, 5.0])
+    terminated = torch.tensor([1.0, 1.0, 0.0])
+    next_q = torch.tensor([50.0, 50.0, 50.0])
+    y = td_target(rewards, next_q, terminated, cfg.gamma, cfg.crash_value)
+    np.testing.assert_allclose(y.numpy(), [-1100.0, 100.0, 5.0 + 0.9 * 50.0], rtol=1e-6)
+    scaled = cfg.replace(reward_scale=0.1)
+    assert scaled.crash_value == pytest.approx(-100.0)  # in the scaled units of the target
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [({"crash_bootstrap_penalty": 5.0}, "must be <= 0"),
+     ({"crash_bootstrap_penalty": -1.0, "gamma": 1.0}, "needs gamma < 1")],
+)  # fmt: skip
+def test_a_crash_bootstrap_that_is_no_penalty_or_has_no_horizon_is_refused(fields, message):
+    with pytest.raises(LearnerConfigError, match=message):
+        LearnerConfig(**fields)
 
 
 def test_update_uses_the_targets_and_weights():

@@ -34,8 +34,8 @@ def assert_same_networks(a: DDPGAgent, b: DDPGAgent) -> None:
 @pytest.mark.parametrize("preset", sorted(PRESETS))
 @pytest.mark.parametrize(
     "terms",
-    [{}, {"bc_weight": 0.4}, {"actor_preact_weight": 0.01}],
-    ids=["", "bc", "preact"],
+    [{}, {"bc_weight": 0.4}, {"actor_preact_weight": 0.01}, {"crash_bootstrap_penalty": -1.0}],
+    ids=["", "bc", "preact", "crash"],
 )
 def test_fast_path_equals_autograd_for_every_preset(preset, terms):
     """Three steps (an actor step, a critic-only step under policy_delay 2, an actor step):
