@@ -119,8 +119,10 @@ class LearnerConfig:
     below this are not sampled, nor are those of an episode still open (no score yet); 0
     samples every one. Off (0) by default: with the default crowd mix at 3 seeds
     (docs/results/README.md), 0.5 kept 769 of 3,796 steps and two of its three served actors
-    collided (5 and 24 in 100), where 0 gave three collision-free ones; the threshold drops the
-    crashes and slow drives the critic learns caution from. Excluded demonstrations
+    collided (5 and 24 in 100), where 0 gave three collision-free ones; with 30% griefers,
+    0.5 kept 1,131 of 3,877 steps and one served actor never arrived (0 and 5 collisions in
+    100), where 0 arrived 86-99 times; the threshold drops the crashes and slow drives the
+    critic learns caution from. Excluded demonstrations
     (moderation) are never sampled, whatever this says."""
     demo_quality_bonus: bool = False
     """Scale each demonstration's priority bonus ``per_eps_demo`` by its episode's quality
