@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     excluded = tuple(dict.fromkeys(args.excluded_personas))
     if excluded and crowd_mix is None:
         raise ValueError("--exclude-persona goes with --demos crowd:MIX")
-    absent = [p for p in excluded if crowd_mix and p not in parse_mix(crowd_mix)]
+    absent = [p for p in excluded if p not in parse_mix(crowd_mix)] if excluded else []
     if absent:
         raise ValueError(f"--exclude-persona {absent[0]!r}: no such persona in the mix")
     demo_steps = runner.ExperimentConfig.demo_transitions

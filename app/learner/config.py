@@ -43,8 +43,8 @@ class LearnerConfig:
     episode) and gamma 0.9, four steps in that zone are worth less than the crash even with
     the best future after them (-100 x 3.44 + 0.66 x 109 = -272 < -200), so the critic values
     driving into an obstacle above a slow escape; at -100 (the proximity penalty) a crash
-    costs as much as staying in the zone for good (-1,100 here). Stored and reported rewards
-    stay the paper's; 0 is the paper's method."""
+    costs as much as staying in the zone for good (its target -200 + 0.9 x -1,000 = -1,100).
+    Stored and reported rewards stay the paper's; 0 is the paper's method."""
     reward_scale: float = 1.0
     """Factor on every reward in the TD target, for the reward-scale ablation. The pool keeps
     the unscaled rewards and the reported step rewards are unscaled; Q values (and the mean Q
@@ -122,8 +122,8 @@ class LearnerConfig:
     collided (5 and 24 in 100), where 0 gave three collision-free ones; with 30% griefers,
     0.5 kept 1,131 of 3,877 steps and one served actor never arrived (0 and 5 collisions in
     100), where 0 arrived 86-99 times; the threshold drops the crashes and slow drives the
-    critic learns caution from. Excluded demonstrations
-    (moderation) are never sampled, whatever this says."""
+    critic learns caution from. Excluded demonstrations (moderation) are never sampled,
+    whatever this says."""
     demo_quality_bonus: bool = False
     """Scale each demonstration's priority bonus ``per_eps_demo`` by its episode's quality
     score, so a weak drive is replayed about as often as the agent's own steps and a clean
