@@ -74,6 +74,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "fd-pretrain=ddpgfd,demo_pretrain_updates=2000 (repeatable)",
     )  # fmt: skip
     parser.add_argument(
+        "--baseline-from", type=Path, default=None, metavar="DATA_DIR",
+        help="report the finished ddpg (and td3) runs of the experiment in DATA_DIR instead of "
+        "training them again: they learn the same whatever demonstrations a pool holds",
+    )  # fmt: skip
+    parser.add_argument(
         "--report-only", action="store_true", help="rewrite the results from what is in the pool"
     )
 
@@ -106,7 +111,13 @@ def run(args: argparse.Namespace) -> int:
     demo_steps = runner.ExperimentConfig.demo_transitions
     demo_steps = demo_steps if args.demo_steps is None else args.demo_steps
     slug = runner.ExperimentConfig(
-        args.world, 1, 1, Path("."), crowd_mix=crowd_mix, excluded_personas=excluded
+        args.world,
+        1,
+        1,
+        Path("."),
+        demo_transitions=demo_steps,
+        crowd_mix=crowd_mix,
+        excluded_personas=excluded,
     ).name
     defaults = runner.ExperimentConfig(world=args.world, seeds=1, steps=1, data_dir=Path("."))
     config = runner.ExperimentConfig(
@@ -123,25 +134,37 @@ def run(args: argparse.Namespace) -> int:
         learner_overrides=tuple(args.overrides),
         variants=tuple(runner.parse_variant(v) for v in args.variants),
         base_methods=runner.parse_methods(args.methods),
+        baseline_from=args.baseline_from.resolve() if args.baseline_from else None,
     )
     if len({m.name for m in config.methods}) != len(config.methods):
         raise ValueError("--variant names must differ from each other")
     for name in ("seeds", "steps", "eval_every", "demo_transitions", "crowd_players", "jobs"):
         if getattr(config, name) < 1:
             raise ValueError(f"{name} must be at least 1, got {getattr(config, name)}")
+    baseline_db = config.baseline_from / "navcoach.db" if config.baseline_from else None
+    if baseline_db is not None and (
+        baseline_db.parent == config.data_dir or not baseline_db.is_file()
+    ):
+        raise ValueError(
+            f"--baseline-from {config.baseline_from}: no other experiment's pool there "
+            "(it must be another experiment's --data-dir)"
+        )
     config.data_dir.mkdir(parents=True, exist_ok=True)
     pool = Pool.from_url(config.database_url)
+    baseline = Pool.from_url(f"sqlite:///{baseline_db}") if baseline_db else None
     try:
         pool.upgrade()
         demos = pool.counts_by_source(config.world).get(config.demo_source, 0)
-        jobs = runner.find_or_create_runs(config, pool)
+        jobs = runner.find_or_create_runs(config, pool, baseline)
         if not args.report_only:
             demos = recording.record_demonstrations(config, pool)
             recording.exclude_personas(config, pool)
             runner.train_all(config, pool, jobs)
-        records = runner.collect(pool, jobs)
+        records = runner.collect(pool, jobs, baseline)
     finally:
         pool.close()
+        if baseline is not None:
+            baseline.close()
     # a run that never started is no seed that "never got there": leave it out, and say so
     not_run = [r for r in records if r.status == "starting" and not r.reward]
     records = [r for r in records if r not in not_run]
@@ -167,6 +190,9 @@ def run(args: argparse.Namespace) -> int:
         report=report,
         variants={m.name: m.describe() for m in config.variants},
         demo_text=config.demo_text(),
+        baseline_text=f"the runs of `{config.baseline_from}`, its pool's run ids"
+        if config.baseline_from
+        else None,
     )
     out = args.out / f"{config.name}.md"
     out.write_text(text)

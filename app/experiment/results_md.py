@@ -204,8 +204,11 @@ def render(
     not_run: list[str] | None = None,
     demo_text: str = "scripted steps recorded through the game websocket (the stand-in for "
     "the paper's human players; labelled `scripted`)",
+    baseline_text: str | None = None,
 ) -> str:
-    """``variants`` maps an ablation's name to what it changes (shown under the definitions)."""
+    """``variants`` maps an ablation's name to what it changes (shown under the definitions);
+    ``baseline_text`` says where the methods without demonstrations come from when they were
+    not trained in this experiment's pool (``--baseline-from``)."""
     methods = summary.methods
     seeds = sorted({r.seed for r in runs})
     missions = max((e["missions"] for r in runs for e in r.evals), default=0)
@@ -216,7 +219,12 @@ def render(
         f"Machine: {machine}  ",
         f"Runs trained at: {_commits(runs)}  ",
         f"Measured: {measured}. Seeds: {len(seeds)} ({', '.join(map(str, seeds))}). "
-        f"Demonstrations: {demos} {demo_text}.",
+        f"Demonstrations: {demos} {demo_text}."
+        + (
+            f"  \nMethods without demonstrations (ddpg, td3): not trained here; {baseline_text}."
+            if baseline_text
+            else ""
+        ),
         "",
         "Definitions: *plateau* is the best level plain ddpg reaches (the peak of its seed-mean "
         "4000-step windowed step reward; DDPG often falls back after it, so its final level is not "

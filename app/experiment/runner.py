@@ -131,6 +131,13 @@ class ExperimentConfig:
     base_methods: tuple[Method, ...] = DEFAULT_METHODS
     """Which of :data:`DEFAULT_METHODS` to train (ddpg always: the others are measured
     against its plateau)."""
+    baseline_from: Path | None = None
+    """Another experiment's data directory whose finished runs of the methods without
+    demonstrations (ddpg, td3) this one reports instead of training them again. They learn the
+    same from the same seed whatever demonstrations a pool holds (ddpg gave the same figures
+    per seed in every pool of sessions 6-8: docs/results/README.md), and a crowd experiment
+    needs a pool of its own, so without this every crowd mix or dose trains its baseline anew:
+    3 of its 6 runs at 3 seeds."""
     status_every_s: float = 15.0
 
     @property
@@ -166,10 +173,13 @@ class ExperimentConfig:
 
     @property
     def name(self) -> str:
-        """The results page's and figures' name: the world, plus the mix of a crowd one."""
+        """The results page's and figures' name: the world, plus the mix of a crowd one and
+        its dose where it is not the default 1,000 steps (each dose has a pool of its own)."""
         if not self.crowd_mix:
             return self.world
         name = f"{self.world}-crowd-" + self.crowd_mix.replace("=", "").replace(",", "-")
+        if self.demo_transitions != ExperimentConfig.demo_transitions:
+            name += f"-{self.demo_transitions}steps"
         return name + "".join(f"-without-{p}" for p in self.excluded_personas)
 
     def demo_text(self) -> str:
@@ -215,19 +225,17 @@ class Job:
     seed: int
     run_id: int
     proc: subprocess.Popen | None = None
+    borrowed: bool = False
+    """A finished run of the ``baseline_from`` pool: reported, never trained here."""
 
     @property
     def name(self) -> str:
         return f"{self.method.name} seed {self.seed} (run {self.run_id})"
 
 
-def find_or_create_runs(config: ExperimentConfig, pool: Pool) -> list[Job]:
-    """One run per (method, seed); runs of an earlier start of the same experiment are reused
-    (a variant added later trains beside the finished runs of the paper's methods)."""
-    from app.bench import source_commit
-    from app.learner.learn_cmd import run_config
-
-    existing = {
+def _runs_by_key(config: ExperimentConfig, pool: Pool) -> dict[tuple, dict]:
+    """The pool's runs of this world by (experiment tag, method, seed)."""
+    return {
         (
             r["config"].get("experiment"),
             r["config"].get("method", r["preset"]),
@@ -236,10 +244,28 @@ def find_or_create_runs(config: ExperimentConfig, pool: Pool) -> list[Job]:
         for r in pool.list_runs()
         if r["world"] == config.world
     }
+
+
+def find_or_create_runs(
+    config: ExperimentConfig, pool: Pool, baseline_pool: Pool | None = None
+) -> list[Job]:
+    """One run per (method, seed); runs of an earlier start of the same experiment are reused
+    (a variant added later trains beside the finished runs of the paper's methods). With
+    ``baseline_pool`` (``config.baseline_from``), the methods without demonstrations are that
+    pool's finished runs instead, and an absent or unfinished one is an error."""
+    from app.bench import source_commit
+    from app.learner.learn_cmd import run_config
+
+    existing = _runs_by_key(config, pool)
+    borrowable = _runs_by_key(config, baseline_pool) if baseline_pool is not None else {}
     jobs = []
     for seed in range(config.seeds):
         for method in config.methods:
-            found = existing.get((config.tag_for(method), method.name, seed))
+            key = (config.tag_for(method), method.name, seed)
+            if baseline_pool is not None and not method.uses_demos:
+                jobs.append(_borrowed(config, borrowable.get(key), method, seed))
+                continue
+            found = existing.get(key)
             if found is None:
                 full = run_config(
                     method.preset,
@@ -257,6 +283,22 @@ def find_or_create_runs(config: ExperimentConfig, pool: Pool) -> list[Job]:
                 run_id = found["id"]
             jobs.append(Job(method, seed, run_id))
     return jobs
+
+
+def _borrowed(config: ExperimentConfig, run: dict | None, method: Method, seed: int) -> Job:
+    where = f"--baseline-from {config.baseline_from}"
+    if run is None:
+        raise ValueError(
+            f"{where} has no {method.name} seed {seed} run of this experiment "
+            f"({config.tag_for(method)}); run the experiment there first"
+        )
+    if run["status"] != "finished":
+        raise ValueError(
+            f"{where}: its {method.name} seed {seed} run ({run['id']}) is {run['status']}, "
+            "not finished; finish it there first"
+        )
+    _check_same_variant(run, method)
+    return Job(method, seed, run["id"], borrowed=True)
 
 
 def _check_same_variant(run: dict, method: Method) -> None:
@@ -286,6 +328,7 @@ def _overrides(config: ExperimentConfig, method: Method) -> list[str]:
 def train_all(config: ExperimentConfig, pool: Pool, jobs: list[Job]) -> None:
     """Run the unfinished jobs, ``config.jobs`` at a time, with a periodic status line.
     Ctrl-C asks every learner to stop cleanly (checkpoint saved) and re-raises."""
+    jobs = [j for j in jobs if not j.borrowed]
     todo = [j for j in jobs if pool.get_run(j.run_id)["status"] != "finished"]
     running: list[Job] = []
     failed: list[str] = []
@@ -347,44 +390,48 @@ def _status(pool: Pool, job: Job) -> str:
     return f"{job.method.name}/s{job.seed} {run['step']} {run['status']}"
 
 
-def collect(pool: Pool, jobs: list[Job]) -> list[RunRecord]:
-    """The report's input, read back from the pool."""
+def collect(pool: Pool, jobs: list[Job], baseline_pool: Pool | None = None) -> list[RunRecord]:
+    """The report's input, read back from the pool (a borrowed run from ``baseline_pool``)."""
     records = []
     for job in jobs:
-        run = pool.get_run(job.run_id)
-        started = dt.datetime.fromisoformat(run["created_at"])
-        names = ["reward_mean", "q_mean", "demo_fraction", *COLLAPSE_METRICS]
-        series = pool.metrics(job.run_id, names)
-        evals, served, final = [], None, None
-        checkpoints = pool.checkpoints(job.run_id)
-        periodic = next(iter(candidates(checkpoints, 1)), None)
-        for ck in checkpoints:
-            if ck["best"]:
-                served = {**(ck["eval_results"] or {}), "step": ck["step"]}
-                final = ck["final_eval"]
-            res = ck["eval_results"]
-            if not res:
-                continue
-            # runs from before learners recorded their own seconds: time since creation
-            since_created = (dt.datetime.fromisoformat(ck["created_at"]) - started).total_seconds()
-            evals.append({**res, "step": ck["step"], "wall_s": res.get("trained_s", since_created)})
-        records.append(
-            RunRecord(
-                method=job.method.name,
-                seed=job.seed,
-                run_id=job.run_id,
-                reward=series.get("reward_mean", []),
-                q=series.get("q_mean", []),
-                evals=evals,
-                status=run["status"],
-                commit=run["config"].get("commit"),
-                demo_fraction=series.get("demo_fraction", []),
-                served=served,
-                final=final,
-                periodic_choice=None
-                if periodic is None or periodic["best"]
-                else {"step": periodic["step"], "final_eval": periodic["final_eval"]},
-                collapse={k: series[k] for k in COLLAPSE_METRICS if k in series},
-            )
-        )
+        pool_of_job = baseline_pool if job.borrowed else pool
+        records.append(_record(pool_of_job, job))
     return records
+
+
+def _record(pool: Pool, job: Job) -> RunRecord:
+    """One run's curves, evaluations and served checkpoint, read back from ``pool``."""
+    run = pool.get_run(job.run_id)
+    started = dt.datetime.fromisoformat(run["created_at"])
+    names = ["reward_mean", "q_mean", "demo_fraction", *COLLAPSE_METRICS]
+    series = pool.metrics(job.run_id, names)
+    evals, served, final = [], None, None
+    checkpoints = pool.checkpoints(job.run_id)
+    periodic = next(iter(candidates(checkpoints, 1)), None)
+    for ck in checkpoints:
+        if ck["best"]:
+            served = {**(ck["eval_results"] or {}), "step": ck["step"]}
+            final = ck["final_eval"]
+        res = ck["eval_results"]
+        if not res:
+            continue
+        # runs from before learners recorded their own seconds: time since creation
+        since_created = (dt.datetime.fromisoformat(ck["created_at"]) - started).total_seconds()
+        evals.append({**res, "step": ck["step"], "wall_s": res.get("trained_s", since_created)})
+    return RunRecord(
+        method=job.method.name,
+        seed=job.seed,
+        run_id=job.run_id,
+        reward=series.get("reward_mean", []),
+        q=series.get("q_mean", []),
+        evals=evals,
+        status=run["status"],
+        commit=run["config"].get("commit"),
+        demo_fraction=series.get("demo_fraction", []),
+        served=served,
+        final=final,
+        periodic_choice=None
+        if periodic is None or periodic["best"]
+        else {"step": periodic["step"], "final_eval": periodic["final_eval"]},
+        collapse={k: series[k] for k in COLLAPSE_METRICS if k in series},
+    )

@@ -12,6 +12,7 @@ import pytest
 
 from app.experiment.runner import (
     ExperimentConfig,
+    collect,
     find_or_create_runs,
     parse_demos,
     parse_methods,
@@ -82,6 +83,23 @@ def test_tiny_experiment_writes_results_and_resumes(tmp_path):
     assert "| figure | ddpg | ddpgfd | fd-pre | target | met |" in text
     assert "--variant fd-pre=ddpgfd,demo_pretrain_updates=5`" in text
     assert "--report-only" not in text
+
+    # another experiment (a pool of its own) borrows the finished ddpg run instead of training it
+    second = [a if a != str(data) else str(tmp_path / "exp2") for a in argv]
+    borrow = subprocess.run(
+        second + ["--baseline-from", str(data), "--out", str(tmp_path / "results2")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert borrow.returncode == 0, borrow.stderr[-3000:]
+    assert "started ddpgfd seed 0" in borrow.stderr and "started ddpg " not in borrow.stderr
+    pool = Pool.from_url(f"sqlite:///{tmp_path / 'exp2' / 'navcoach.db'}")
+    try:
+        assert [r["preset"] for r in pool.list_runs()] == ["ddpgfd"]
+    finally:
+        pool.close()
+    text = (tmp_path / "results2" / "cluttered.md").read_text()
+    assert "Methods without demonstrations (ddpg, td3): not trained here; the runs of" in text
+    assert "| steps to reach ddpg's plateau" in text
 
 
 def test_unknown_world_is_refused(tmp_path):
@@ -162,6 +180,66 @@ def test_a_crowd_experiment_shares_the_baseline_but_not_the_demonstration_runs(t
     assert runs[second["td3fd", 0]] == crowd.tag
     # a restart of either finds the same runs again
     assert {(j.method.name, j.seed): j.run_id for j in find_or_create_runs(crowd, pool)} == second
+
+
+def test_each_crowd_dose_gets_a_page_and_a_default_pool_of_its_own(tmp_path):
+    one = ExperimentConfig("corridor", 3, 25_000, tmp_path, crowd_mix="expert=1")
+    thirty = dataclasses.replace(one, demo_transitions=30_000)
+    assert one.name == "corridor-crowd-expert1"  # the default dose keeps its earlier name
+    assert thirty.name == "corridor-crowd-expert1-30000steps"
+    assert one.tag == thirty.tag  # so two doses must not share a pool (see baseline_from)
+
+
+def _pool(path):
+    path.mkdir()
+    pool = Pool.from_url(f"sqlite:///{path / 'navcoach.db'}")
+    pool.upgrade()
+    return pool
+
+
+def test_the_baseline_is_borrowed_from_another_pool_once_it_has_finished(tmp_path):
+    """With ``baseline_from``, ddpg's runs are the other pool's finished ones: none is created
+    here, the report reads them there, and an unfinished or absent one is a clear error."""
+    base, crowd_pool = _pool(tmp_path / "base"), _pool(tmp_path / "crowd")
+    methods = parse_methods("ddpg,td3fd")
+    first = ExperimentConfig("cluttered", 2, 25_000, tmp_path / "base", base_methods=methods)
+    base_runs = {(j.method.name, j.seed): j.run_id for j in find_or_create_runs(first, base)}
+    crowd = dataclasses.replace(
+        first,
+        data_dir=tmp_path / "crowd",
+        crowd_mix="expert=1",
+        baseline_from=tmp_path / "base",
+    )
+    with pytest.raises(ValueError, match="ddpg seed 0 run .* is starting, not finished"):
+        find_or_create_runs(crowd, crowd_pool, base)
+    for seed in range(2):
+        base.heartbeat(base_runs["ddpg", seed], "finished", step=25_000)
+    jobs = find_or_create_runs(crowd, crowd_pool, base)
+    borrowed = {(j.method.name, j.seed): j.run_id for j in jobs if j.borrowed}
+    assert borrowed == {("ddpg", 0): base_runs["ddpg", 0], ("ddpg", 1): base_runs["ddpg", 1]}
+    assert [r["preset"] for r in crowd_pool.list_runs()] == ["td3fd", "td3fd"]
+    records = collect(crowd_pool, jobs, base)
+    assert [(r.method, r.status) for r in records if r.method == "ddpg"] == [
+        ("ddpg", "finished"),
+        ("ddpg", "finished"),
+    ]
+    # a third seed the other pool never ran
+    with pytest.raises(ValueError, match="has no ddpg seed 2 run of this experiment"):
+        find_or_create_runs(dataclasses.replace(crowd, seeds=3), crowd_pool, base)
+    base.close()
+    crowd_pool.close()
+
+
+def test_a_baseline_from_a_folder_without_a_pool_is_refused(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered",
+         "--demos", "crowd:expert=1", "--baseline-from", str(tmp_path / "nothing"),
+         "--data-dir", str(tmp_path / "exp")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 2, result.stderr
+    assert "no other experiment's pool there" in result.stderr
+    assert not (tmp_path / "exp").exists()  # refused before anything was written
 
 
 @pytest.mark.slow
