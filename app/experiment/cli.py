@@ -75,7 +75,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--baseline-from", type=Path, default=None, metavar="DATA_DIR",
-        help="report the finished ddpg (and td3) runs of the experiment in DATA_DIR instead of "
+        help="report the ddpg (and td3) runs of the experiment in DATA_DIR instead of "
         "training them again: they learn the same whatever demonstrations a pool holds",
     )  # fmt: skip
     parser.add_argument(

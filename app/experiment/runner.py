@@ -226,7 +226,7 @@ class Job:
     run_id: int
     proc: subprocess.Popen | None = None
     borrowed: bool = False
-    """A finished run of the ``baseline_from`` pool: reported, never trained here."""
+    """A run of the ``baseline_from`` pool: reported, never trained here."""
 
     @property
     def name(self) -> str:
@@ -252,7 +252,8 @@ def find_or_create_runs(
     """One run per (method, seed); runs of an earlier start of the same experiment are reused
     (a variant added later trains beside the finished runs of the paper's methods). With
     ``baseline_pool`` (``config.baseline_from``), the methods without demonstrations are that
-    pool's finished runs instead, and an absent or unfinished one is an error."""
+    pool's runs instead (an absent one is an error; one still training there is reported as
+    it stands)."""
     from app.bench import source_commit
     from app.learner.learn_cmd import run_config
 
@@ -292,10 +293,10 @@ def _borrowed(config: ExperimentConfig, run: dict | None, method: Method, seed: 
             f"{where} has no {method.name} seed {seed} run of this experiment "
             f"({config.tag_for(method)}); run the experiment there first"
         )
-    if run["status"] != "finished":
-        raise ValueError(
-            f"{where}: its {method.name} seed {seed} run ({run['id']}) is {run['status']}, "
-            "not finished; finish it there first"
+    if run["status"] != "finished":  # it may still be training there: report it as it stands
+        log(
+            f"{where}: its {method.name} seed {seed} run ({run['id']}) is {run['status']}; "
+            "this page shows it as it stands (--report-only once it has finished)"
         )
     _check_same_variant(run, method)
     return Job(method, seed, run["id"], borrowed=True)

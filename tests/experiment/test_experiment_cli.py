@@ -197,9 +197,9 @@ def _pool(path):
     return pool
 
 
-def test_the_baseline_is_borrowed_from_another_pool_once_it_has_finished(tmp_path):
-    """With ``baseline_from``, ddpg's runs are the other pool's finished ones: none is created
-    here, the report reads them there, and an unfinished or absent one is a clear error."""
+def test_the_baseline_is_borrowed_from_another_pool(tmp_path, capsys):
+    """With ``baseline_from``, ddpg's runs are the other pool's: none is created here, the
+    report reads them there (one still training as it stands), an absent one is an error."""
     base, crowd_pool = _pool(tmp_path / "base"), _pool(tmp_path / "crowd")
     methods = parse_methods("ddpg,td3fd")
     first = ExperimentConfig("cluttered", 2, 25_000, tmp_path / "base", base_methods=methods)
@@ -210,18 +210,16 @@ def test_the_baseline_is_borrowed_from_another_pool_once_it_has_finished(tmp_pat
         crowd_mix="expert=1",
         baseline_from=tmp_path / "base",
     )
-    with pytest.raises(ValueError, match="ddpg seed 0 run .* is starting, not finished"):
-        find_or_create_runs(crowd, crowd_pool, base)
-    for seed in range(2):
-        base.heartbeat(base_runs["ddpg", seed], "finished", step=25_000)
+    base.heartbeat(base_runs["ddpg", 0], "finished", step=25_000)
     jobs = find_or_create_runs(crowd, crowd_pool, base)
+    assert "its ddpg seed 1 run" in capsys.readouterr().err  # still training there: said so
     borrowed = {(j.method.name, j.seed): j.run_id for j in jobs if j.borrowed}
     assert borrowed == {("ddpg", 0): base_runs["ddpg", 0], ("ddpg", 1): base_runs["ddpg", 1]}
     assert [r["preset"] for r in crowd_pool.list_runs()] == ["td3fd", "td3fd"]
     records = collect(crowd_pool, jobs, base)
     assert [(r.method, r.status) for r in records if r.method == "ddpg"] == [
         ("ddpg", "finished"),
-        ("ddpg", "finished"),
+        ("ddpg", "starting"),
     ]
     # a third seed the other pool never ran
     with pytest.raises(ValueError, match="has no ddpg seed 2 run of this experiment"):
