@@ -119,9 +119,15 @@ class CrowdProgress:
         elapsed = time.monotonic() - self.started
         done = sum(self.outcomes.values())
         counts = ", ".join(f"{k} {v}" for k, v in sorted(self.outcomes.items())) or "none yet"
+        # with a step budget the missions' bound is only a backstop: the budget is the goal
+        steps, missions_done = (
+            (f"{self.steps}/{self.budget}", f"{done}")
+            if self.budget is not None
+            else (f"{self.steps}", f"{done}/{missions}")
+        )
         return (
-            f"[{elapsed:5.0f} s] {players} players, {self.steps} steps "
-            f"({self.steps / max(elapsed, 1e-9):.0f}/s), missions {done}/{missions}: {counts}"
+            f"[{elapsed:5.0f} s] {players} players, {steps} steps "
+            f"({self.steps / max(elapsed, 1e-9):.0f}/s), missions {missions_done}: {counts}"
         )
 
 

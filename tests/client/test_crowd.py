@@ -77,6 +77,14 @@ def test_a_step_budget_ends_the_recording_mid_mission_near_the_budget(tmp_path):
         assert "aborted" in {e["outcome"] for e in episodes}
 
 
+def test_the_progress_line_counts_towards_the_budget_when_there_is_one():
+    progress = CrowdProgress(steps=1200, budget=30_000)
+    progress.outcomes["arrived"] += 2
+    assert "10 players, 1200/30000 steps" in progress.line(10, 100_000)
+    assert "missions 2: arrived 2" in progress.line(10, 100_000)
+    assert "missions 2/20: arrived 2" in CrowdProgress(outcomes=progress.outcomes).line(10, 20)
+
+
 def test_the_command_plays_and_checks_the_pool_and_needs_the_token_where_asked(tmp_path, capsys):
     with running_server(
         tmp_path,
