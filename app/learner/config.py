@@ -112,6 +112,14 @@ class LearnerConfig:
     """Constant added to every priority (released code: 0.2)."""
     per_eps_demo: float = 0.4
     """Added to the priority of demonstration transitions only (released code: 0.4)."""
+    demo_share_max: float = 1.0
+    """The largest expected share of demonstrations in a sampled batch; where their priorities
+    would give them more, each batch row draws from the demonstrations with this probability
+    and from the agent's own steps otherwise (``ReplayBuffer``). 1 is the paper's method (no
+    cap). Why a cap: demonstrations are permanent and a live service's grow without bound, so
+    without one the agent's own steps (its own mistakes) become a vanishing share of what it
+    learns from; with 30,000 demonstration steps they would be most of every batch for the
+    whole of a 25,000-step run."""
     use_demos: bool = True
     """Load human and scripted transitions from the pool as permanent demonstrations."""
     demo_quality_min: float = 0.0
@@ -224,6 +232,7 @@ class LearnerConfig:
             "noise_decay_steps",
             "policy_delay",
             "target_noise_clip",
+            "demo_share_max",
         )
         for name in positive:
             if getattr(self, name) <= 0:
@@ -256,7 +265,7 @@ class LearnerConfig:
                 raise LearnerConfigError(
                     f"learner config field {name!r} must be >= 0, got {getattr(self, name)!r}"
                 )
-        for name in ("gamma", "tau", "per_beta0", "demo_quality_min"):
+        for name in ("gamma", "tau", "per_beta0", "demo_quality_min", "demo_share_max"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise LearnerConfigError(
                     f"learner config field {name!r} must be in [0, 1], got {getattr(self, name)!r}"

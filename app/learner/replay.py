@@ -10,6 +10,13 @@ replay, which is how the ``ddpg`` preset runs through the same code.
 Importance weights ``w_i = (N P_i)^-beta`` are normalised by the batch maximum, so the
 largest weight in a batch is 1 (and ``N`` cancels).
 
+With ``demo_share_max`` below 1, a batch holds at most that share of demonstrations in
+expectation: where their priority mass would give them more, each row first picks its region
+(demonstrations with probability ``demo_share_max``) and then a slot proportionally within it.
+The importance weights use those probabilities. Why: demonstrations are permanent and a live
+pool's grow without bound, so without a cap the agent's own steps, the only ones with its own
+mistakes in them, become a vanishing share of what it learns from.
+
 The learner can hold demonstration slots out of sampling (moderation, a minimum quality) and
 weight each one's ``eps_D`` bonus (``select_demos``): a held-out slot has priority 0, which the
 sum tree never samples; its data stays, so taking it back costs nothing.
@@ -47,6 +54,7 @@ class ReplayBuffer:
     :param alpha: priority exponent (0 = uniform).
     :param eps_demo: extra priority of demonstration slots (added on every update).
     :param seed: seed of the sampling generator.
+    :param demo_share_max: the largest expected share of demonstrations in a batch (1: no cap).
     """
 
     def __init__(
@@ -56,6 +64,7 @@ class ReplayBuffer:
         alpha: float,
         eps_demo: float = 0.0,
         seed: int = 0,
+        demo_share_max: float = 1.0,
         obs_dim: int = OBS_DIM,
         act_dim: int = ACT_DIM,
     ):
@@ -64,7 +73,10 @@ class ReplayBuffer:
         if alpha < 0:
             raise ReplayError(f"replay alpha must be >= 0, got {alpha}")
         self.capacity = int(capacity)
+        if not 0.0 < demo_share_max <= 1.0:
+            raise ReplayError(f"demo_share_max must be in (0, 1], got {demo_share_max}")
         self.alpha = float(alpha)
+        self.demo_share_max = float(demo_share_max)
         self.eps_demo = float(eps_demo)
         self.rng = np.random.default_rng(seed)
         # one packed float32 row per slot, so that a batch is a single gather
@@ -109,7 +121,9 @@ class ReplayBuffer:
     def sample(self, batch_size: int, beta: float) -> Batch:
         if len(self) == 0:
             raise ReplayError("cannot sample from an empty replay buffer")
-        idx, p = self.tree.sample(batch_size, self.rng)
+        idx, p = self._capped_sample(batch_size)
+        if idx is None:
+            idx, p = self.tree.sample(batch_size, self.rng)
         weights = (p * (1.0 / p.min())) ** -beta if beta > 0 else np.ones(batch_size)
         rows = self.data.take(idx, axis=0)
         cols = self._cols  # numpy views wrapped by torch: no torch indexing ops per batch
@@ -123,6 +137,27 @@ class ReplayBuffer:
             is_demo=torch.from_numpy(idx < self.n_demo),
             indices=idx,
         )
+
+    def _capped_sample(self, batch_size: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Sampling under ``demo_share_max`` where the cap binds (else ``(None, None)``):
+        returns the slots and values proportional to their sampling probabilities."""
+        if self.demo_share_max >= 1.0 or not (self.n_demo and self.n_agent):
+            return None, None
+        total = self.tree.total
+        demo_mass = float(self.tree.get(np.arange(self.n_demo)).sum())
+        agent_mass = total - demo_mass
+        if demo_mass <= self.demo_share_max * total or agent_mass <= 0:
+            return None, None
+        is_demo = self.rng.random(batch_size) < self.demo_share_max
+        u = self.rng.random(batch_size)
+        u = np.where(is_demo, u * demo_mass, demo_mass + u * agent_mass)
+        idx, values = self.tree.find(u)
+        # rounding at the boundary may cross it: the probability follows the slot found
+        in_demo = idx < self.n_demo
+        scale = np.where(
+            in_demo, self.demo_share_max / demo_mass, (1.0 - self.demo_share_max) / agent_mass
+        )
+        return idx, values * scale
 
     def column(self, name: str) -> np.ndarray:
         """A view of one stored field over all slots (obs, actions, rewards, ...)."""

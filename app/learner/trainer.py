@@ -139,7 +139,11 @@ class Trainer:
             torch.set_num_threads(config.torch_threads)
         self.agent = DDPGAgent(config, seed=seed)
         self.buffer = ReplayBuffer(
-            config.buffer_size, alpha=config.per_alpha, eps_demo=config.per_eps_demo, seed=seed
+            config.buffer_size,
+            alpha=config.per_alpha,
+            eps_demo=config.per_eps_demo,
+            seed=seed,
+            demo_share_max=config.demo_share_max,
         )
         self.demos = DemoSelection(pool, world, self.buffer, config)
         self.noise = ExplorationNoise(config, seed=seed)

@@ -72,6 +72,10 @@ def test_round_trip_and_validation_name_the_field():
                 LearnerConfig(**{field: bad})
     with pytest.raises(LearnerConfigError, match="'reward_scale' must be > 0"):
         LearnerConfig(reward_scale=0)
+    with pytest.raises(LearnerConfigError, match="'demo_share_max' must be > 0"):
+        LearnerConfig(demo_share_max=0)
+    with pytest.raises(LearnerConfigError, match="'demo_share_max' must be in"):
+        LearnerConfig(demo_share_max=1.5)
     assert issubclass(LearnerConfigError, ValueError)
 
 

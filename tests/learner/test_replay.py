@@ -111,3 +111,44 @@ def test_alpha_zero_is_uniform_replay():
     batch = buf.sample(40, 0.4)
     assert np.all(batch.weights.numpy() == 1.0)
     np.testing.assert_allclose(buf.tree.get(np.arange(20)), 1.0)
+
+
+def test_a_demo_share_cap_bounds_the_demonstrations_in_batches_and_fixes_their_weights():
+    """900 demonstrations and 100 agent steps at equal priority: uncapped, 90% of a batch are
+    demonstrations; capped at 0.25, a quarter, and each row's importance weight follows its
+    real probability (0.25 / 900 for a demonstration, 0.75 / 100 for an agent step)."""
+    free = ReplayBuffer(1000, alpha=1.0, seed=0)
+    capped = ReplayBuffer(1000, alpha=1.0, seed=0, demo_share_max=0.25)
+    for buf in (free, capped):
+        buf.add(*rows(900, demo=True))
+        buf.add(*rows(100, start=900))
+    assert free.sample(20_000, 0.0).is_demo.numpy().mean() == pytest.approx(0.9, abs=0.01)
+    batch = capped.sample(20_000, 1.0)
+    demo = batch.is_demo.numpy()
+    assert demo.mean() == pytest.approx(0.25, abs=0.01)
+    probs = np.where(demo, 0.25 / 900, 0.75 / 100)
+    w = probs**-1.0
+    np.testing.assert_allclose(batch.weights.numpy(), w / w.max(), rtol=1e-6)
+    # the samples spread over the whole of each region
+    assert np.unique(batch.indices[demo]).size > 800
+    assert np.unique(batch.indices[~demo]).size == 100
+
+
+def test_a_demo_share_cap_that_does_not_bind_changes_nothing():
+    """With fewer demonstrations than the cap, or none held out from sampling, the batch is
+    the uncapped one (the same draws from the same generator)."""
+    free = ReplayBuffer(100, alpha=1.0, seed=3)
+    capped = ReplayBuffer(100, alpha=1.0, seed=3, demo_share_max=0.5)
+    for buf in (free, capped):
+        buf.add(*rows(20, demo=True))
+        buf.add(*rows(80, start=20))
+    np.testing.assert_array_equal(free.sample(64, 0.5).indices, capped.sample(64, 0.5).indices)
+    only_demos = ReplayBuffer(10, alpha=1.0, demo_share_max=0.5)
+    only_demos.add(*rows(10, demo=True))
+    assert only_demos.sample(16, 0.5).is_demo.numpy().all()  # nothing else to draw
+
+
+@pytest.mark.parametrize("share", [0.0, -0.1, 1.5])
+def test_a_demo_share_cap_outside_0_1_is_refused(share):
+    with pytest.raises(ReplayError, match="demo_share_max must be in"):
+        ReplayBuffer(10, alpha=1.0, demo_share_max=share)

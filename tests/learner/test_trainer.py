@@ -261,3 +261,29 @@ def test_warmup_waits_for_own_steps_however_many_demonstrations(sqlite_pool, tmp
     finally:
         trainer.env.close()
     assert first_update == 30
+
+
+def test_a_capped_run_learns_from_a_capped_share_of_demonstrations(sqlite_pool, tmp_path):
+    """``demo_share_max`` reaches the run's batches: with several times more demonstrations
+    than own steps, the sampled share (the ``demo_fraction`` metric) stays near the cap."""
+    from app.game.env import NavEnv
+    from app.learner.trainer import _Window
+
+    pool = sqlite_pool
+    for seed in range(3):
+        store_scripted_episode(pool, seed=seed)
+    config = tiny_config(demo_share_max=0.2, updates_per_step=1.0, eval_every=0)
+    run_id = pool.create_run("cluttered", "ddpgfd", config.to_dict())
+    trainer = make_trainer(pool, run_id, "ddpgfd", config, 40, 0, tmp_path)
+    trainer.resume()
+    trainer.env = NavEnv("cluttered", SHORT_ENV)
+    window = _Window(0.0)
+    try:
+        while trainer.env_steps < 40:
+            trainer._env_step()
+            trainer._maybe_update(window)
+    finally:
+        trainer.env.close()
+    assert trainer.buffer.n_demo == 3 * trainer.buffer.n_agent
+    assert window.updates > 10
+    assert window.means()["demo_fraction"] == pytest.approx(0.2, abs=0.05)
