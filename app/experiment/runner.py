@@ -174,12 +174,11 @@ class ExperimentConfig:
     @property
     def name(self) -> str:
         """The results page's and figures' name: the world, plus the mix of a crowd one and
-        its dose where it is not the default 1,000 steps (each dose has a pool of its own)."""
+        its dose (each dose has a pool of its own; pages from before session 9 lack it)."""
         if not self.crowd_mix:
             return self.world
         name = f"{self.world}-crowd-" + self.crowd_mix.replace("=", "").replace(",", "-")
-        if self.demo_transitions != ExperimentConfig.demo_transitions:
-            name += f"-{self.demo_transitions}steps"
+        name += f"-{self.demo_transitions}steps"
         return name + "".join(f"-without-{p}" for p in self.excluded_personas)
 
     def demo_text(self) -> str:

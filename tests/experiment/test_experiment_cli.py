@@ -155,7 +155,9 @@ def test_a_crowd_experiment_is_kept_apart_from_a_scripted_one(tmp_path):
     assert (scripted.demo_source, crowd.demo_source) == ("scripted", "crowd")
     assert scripted.tag != crowd.tag and crowd.tag.endswith(f"/demos=crowd:{crowd.crowd_mix}")
     assert scripted.name == "cluttered"
-    assert crowd.name == "cluttered-crowd-expert0.2-novice0.4-reckless0.2-jittery0.1-griefer0.1"
+    assert crowd.name == (
+        "cluttered-crowd-expert0.2-novice0.4-reckless0.2-jittery0.1-griefer0.1-1000steps"
+    )
     assert parse_demos("crowd:expert=1") == "expert=1" and parse_demos("700") == 700
 
 
@@ -185,7 +187,7 @@ def test_a_crowd_experiment_shares_the_baseline_but_not_the_demonstration_runs(t
 def test_each_crowd_dose_gets_a_page_and_a_default_pool_of_its_own(tmp_path):
     one = ExperimentConfig("corridor", 3, 25_000, tmp_path, crowd_mix="expert=1")
     thirty = dataclasses.replace(one, demo_transitions=30_000)
-    assert one.name == "corridor-crowd-expert1"  # the default dose keeps its earlier name
+    assert one.name == "corridor-crowd-expert1-1000steps"
     assert thirty.name == "corridor-crowd-expert1-30000steps"
     assert one.tag == thirty.tag  # so two doses must not share a pool (see baseline_from)
 
@@ -258,7 +260,7 @@ def test_crowd_demonstrations_are_recorded_through_the_websocket_then_trained_on
     done = subprocess.run(argv, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "The pool's crowd steps grew by" in done.stderr and "(equal)" in done.stderr
-    text = (out / "cluttered-crowd-expert0.5-griefer0.5-without-griefer.md").read_text()
+    text = (out / "cluttered-crowd-expert0.5-griefer0.5-150steps-without-griefer.md").read_text()
     assert "crowd steps recorded through the game websocket by `navcoach crowd`" in text
     assert "every `griefer` player excluded from training by moderation" in text
     assert not (out / "cluttered.md").exists()
