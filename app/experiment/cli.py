@@ -180,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
         else f"{args.mode} (custom)",
         # the command that produces these figures (a --report-only rewrite shows the same)
         command="navcoach " + shlex.join(a for a in sys.argv[1:] if a != "--report-only"),
-        machine=f"{machine} (this page's); {config.jobs} learners at once",
+        machine=f"{machine} (this page's); this experiment's learners: {config.jobs} at once",
         measured=dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         demos=demos,
         summary=summary,
