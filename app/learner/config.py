@@ -136,7 +136,9 @@ class LearnerConfig:
     """Scale each demonstration's priority bonus ``per_eps_demo`` by its episode's quality
     score, so a weak drive is replayed about as often as the agent's own steps and a clean
     arrival as in the paper (an episode without a score yet keeps the whole bonus). Off by
-    default for now, the paper's constant bonus, until those experiments decide."""
+    default, the paper's constant bonus: with the default crowd mix at 3 seeds
+    (docs/results/README.md, session 9) its served actors collided 7, 0 and 7 times in 100,
+    where sampling every step unweighted gave 0, 1 and 0."""
     bc_weight: float = 0.0
     """Weight of a behaviour-cloning term ``|pi(s) - a|^2`` on demonstration rows in the
     actor's loss, in units of the batch's mean |Q(s, a)| so that it does not depend on the
