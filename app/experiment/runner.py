@@ -132,8 +132,8 @@ class ExperimentConfig:
     """Which of :data:`DEFAULT_METHODS` to train (ddpg always: the others are measured
     against its plateau)."""
     baseline_from: Path | None = None
-    """Another experiment's data directory whose finished runs of the methods without
-    demonstrations (ddpg, td3) this one reports instead of training them again. They learn the
+    """Another experiment's data directory whose runs of the methods without demonstrations
+    (ddpg, td3) this one reports instead of training them again. They learn the
     same from the same seed whatever demonstrations a pool holds (ddpg gave the same figures
     per seed in every pool of sessions 6-8: docs/results/README.md), and a crowd experiment
     needs a pool of its own, so without this every crowd mix or dose trains its baseline anew:
@@ -392,11 +392,7 @@ def _status(pool: Pool, job: Job) -> str:
 
 def collect(pool: Pool, jobs: list[Job], baseline_pool: Pool | None = None) -> list[RunRecord]:
     """The report's input, read back from the pool (a borrowed run from ``baseline_pool``)."""
-    records = []
-    for job in jobs:
-        pool_of_job = baseline_pool if job.borrowed else pool
-        records.append(_record(pool_of_job, job))
-    return records
+    return [_record(baseline_pool if job.borrowed else pool, job) for job in jobs]
 
 
 def _record(pool: Pool, job: Job) -> RunRecord:

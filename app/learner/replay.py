@@ -144,7 +144,7 @@ class ReplayBuffer:
         if self.demo_share_max >= 1.0 or not (self.n_demo and self.n_agent):
             return None, None
         total = self.tree.total
-        demo_mass = float(self.tree.get(np.arange(self.n_demo)).sum())
+        demo_mass = self.tree.total_before(self.n_demo)
         agent_mass = total - demo_mass
         if demo_mass <= self.demo_share_max * total or agent_mass <= 0:
             return None, None

@@ -43,6 +43,11 @@ class SumTree:
         lo = 1 << self._top
         return self.tree[lo : 2 * lo]
 
+    def total_before(self, stop: int) -> float:
+        """The sum of leaves ``[0, stop)`` (one contiguous slice: the replay buffer's
+        demonstration region is such a prefix)."""
+        return float(self.tree[self.size : self.size + stop].sum())
+
     def get(self, indices: np.ndarray) -> np.ndarray:
         """The leaf values at ``indices``."""
         return self.tree[self.size + np.asarray(indices, dtype=np.int64)]

@@ -91,3 +91,11 @@ def test_sampling_frequencies_match_p_alpha():
     assert chi2 < 85.4
     wrong = p / p.sum() * draws * batch  # alpha = 1 would be clearly rejected
     assert np.sum((counts - wrong) ** 2 / wrong) > 1000
+
+
+def test_total_before_sums_a_prefix_of_the_leaves():
+    tree = SumTree(10)
+    tree.update(np.arange(10), np.arange(10, dtype=float))
+    assert tree.total_before(0) == 0.0
+    assert tree.total_before(4) == 0 + 1 + 2 + 3
+    assert tree.total_before(10) == tree.total
