@@ -140,7 +140,7 @@ class Baseline:
             next_q = torch.min(
                 torch.stack([c(batch.next_obs, next_pi) for c in self.critic_targets]), 0
             ).values
-            target = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
+            target = td_target(batch.rewards, next_q, batch.terminated, batch.horizon, cfg.gamma)
         actions = batch.actions.clone().requires_grad_(self.with_priorities)
         qs = [c(batch.obs, actions) for c in self.critics]
         prio = None
@@ -186,6 +186,7 @@ def _random_batch(batch_size: int, rng: np.random.Generator) -> Batch:
         rewards=torch.from_numpy(rng.normal(size=batch_size).astype(np.float32)),
         next_obs=torch.from_numpy(rng.random((batch_size, OBS_DIM), dtype=np.float32)),
         terminated=torch.from_numpy((rng.random(batch_size) < 0.05).astype(np.float32)),
+        horizon=torch.ones(batch_size),
         weights=torch.from_numpy(rng.uniform(0.5, 1, batch_size).astype(np.float32)),
         is_demo=torch.from_numpy(rng.random(batch_size) < 0.2),
         indices=np.arange(batch_size),

@@ -45,6 +45,15 @@ class LearnerConfig:
     driving into an obstacle above a slow escape; at -100 (the proximity penalty) a crash
     costs as much as staying in the zone for good (its target -200 + 0.9 x -1,000 = -1,100).
     Stored and reported rewards stay the paper's; 0 is the paper's method."""
+    n_step: int = 1
+    """Rewards in each TD target before it bootstraps (``app.learner.replay``): with n > 1 a
+    row's target is ``sum_k gamma^k r_{t+k} + gamma^n Q'(s_{t+n})`` over its episode's next
+    n steps (fewer where it ends), as DDPGfD and D4PG use. Why: the proximity penalties and
+    the collision reach the states up to n steps before a crash in one update, rather than
+    through n bootstraps of a critic that does not know them yet, which is how a young critic
+    comes to rate speed near obstacles above turning away. Older steps were driven by an
+    older policy, so the sum is biased off-policy: keep n small. 1 is the paper's method.
+    Not with ``crash_bootstrap_penalty`` (its collision test reads a one-step reward)."""
     reward_scale: float = 1.0
     """Factor on every reward in the TD target, for the reward-scale ablation. The pool keeps
     the unscaled rewards and the reported step rewards are unscaled; Q values (and the mean Q
@@ -235,6 +244,7 @@ class LearnerConfig:
             "policy_delay",
             "target_noise_clip",
             "demo_share_max",
+            "n_step",
         )
         for name in positive:
             if getattr(self, name) <= 0:
@@ -281,6 +291,11 @@ class LearnerConfig:
             raise LearnerConfigError(
                 "learner config field 'crash_bootstrap_penalty' needs gamma < 1 (its value is "
                 "p / (1 - gamma))"
+            )
+        if self.n_step > 1 and self.crash_bootstrap_penalty:
+            raise LearnerConfigError(
+                "learner config fields 'n_step' > 1 and 'crash_bootstrap_penalty' cannot be "
+                "combined: the crash bootstrap recognises a collision by a one-step reward"
             )
         if self.per_eps <= 0:
             raise LearnerConfigError(

@@ -17,6 +17,16 @@ The importance weights use those probabilities. Why: demonstrations are permanen
 pool's grow without bound, so without a cap the agent's own steps, the only ones with its own
 mistakes in them, become a vanishing share of what it learns from.
 
+With ``n_step`` above 1, a sampled transition's reward is the discounted sum of its episode's
+next ``n`` rewards and its ``next_obs`` the state after them (``horizon`` says how many there
+were: fewer where the episode ended or its next steps are not in the buffer). The buffer links
+each slot to the next step of the same episode as steps arrive (``episode_ids``; a player's
+steps interleave with other players' in the pool, so neighbouring slots are not the same
+episode), and a link counts only while the slot it points to still holds that episode.
+Why: a collision's -200 and the proximity penalties before it then reach the states n steps
+earlier in one update, instead of through n bootstraps of a critic that has not learned them
+yet (DDPGfD and D4PG use n-step returns; REFERENCE.md).
+
 The learner can hold demonstration slots out of sampling (moderation, a minimum quality) and
 weight each one's ``eps_D`` bonus (``select_demos``): a held-out slot has priority 0, which the
 sum tree never samples; its data stays, so taking it back costs nothing.
@@ -43,6 +53,7 @@ class Batch(NamedTuple):
     rewards: torch.Tensor  # float32 [B]
     next_obs: torch.Tensor  # float32 [B, 28]
     terminated: torch.Tensor  # float32 [B], 1.0 where the episode really ended
+    horizon: torch.Tensor  # float32 [B], steps summed in ``rewards`` (1 without n-step)
     weights: torch.Tensor  # float32 [B], importance weights, max 1
     is_demo: torch.Tensor  # bool [B]
     indices: np.ndarray  # int64 [B], slots for update_priorities
@@ -55,6 +66,8 @@ class ReplayBuffer:
     :param eps_demo: extra priority of demonstration slots (added on every update).
     :param seed: seed of the sampling generator.
     :param demo_share_max: the largest expected share of demonstrations in a batch (1: no cap).
+    :param n_step: rewards summed per sampled transition (1: one-step returns).
+    :param gamma: the discount of that sum (needed with ``n_step`` > 1).
     """
 
     def __init__(
@@ -65,6 +78,8 @@ class ReplayBuffer:
         eps_demo: float = 0.0,
         seed: int = 0,
         demo_share_max: float = 1.0,
+        n_step: int = 1,
+        gamma: float | None = None,
         obs_dim: int = OBS_DIM,
         act_dim: int = ACT_DIM,
     ):
@@ -75,6 +90,12 @@ class ReplayBuffer:
         self.capacity = int(capacity)
         if not 0.0 < demo_share_max <= 1.0:
             raise ReplayError(f"demo_share_max must be in (0, 1], got {demo_share_max}")
+        if n_step < 1:
+            raise ReplayError(f"n_step must be >= 1, got {n_step}")
+        if n_step > 1 and (gamma is None or not 0.0 <= gamma <= 1.0):
+            raise ReplayError(f"n_step {n_step} needs a discount gamma in [0, 1], got {gamma}")
+        self.n_step = int(n_step)
+        self.gamma = gamma
         self.alpha = float(alpha)
         self.demo_share_max = float(demo_share_max)
         self.eps_demo = float(eps_demo)
@@ -91,6 +112,11 @@ class ReplayBuffer:
         self.n_held_out = 0
         self._bonus = np.ones(capacity)  # weight on eps_demo of each demonstration slot
         self._weighted = False  # some weight differs from 1
+        # n-step links: the slot of the episode's next step (-1: none yet) and each slot's
+        # episode, so that a link into a slot since overwritten or moved is not followed
+        self._next = np.full(capacity, -1, dtype=np.int64)
+        self._episode = np.full(capacity, _NO_EPISODE, dtype=np.int64)
+        self._tail: dict[int, int] = {}  # episode -> slot of its newest step, while it runs
 
     def __len__(self) -> int:
         return self.n_demo + self.n_agent
@@ -108,15 +134,30 @@ class ReplayBuffer:
         next_obs: np.ndarray,
         terminated: np.ndarray,
         is_demo: np.ndarray,
+        episode_ids: np.ndarray | None = None,
     ) -> None:
-        """Copy N transitions in, each at the current maximum priority."""
+        """Copy N transitions in, each at the current maximum priority. ``episode_ids`` (one
+        int per row, rows of an episode in time order, within and across calls) links each
+        step to its episode's next one for n-step returns; without them nothing is linked."""
         fields, is_demo = self._checked(obs, actions, rewards, next_obs, terminated, is_demo)
+        if episode_ids is not None:
+            episode_ids = np.asarray(episode_ids, dtype=np.int64)
+            if episode_ids.shape != is_demo.shape:
+                raise ReplayError(
+                    f"replay add: episode_ids has shape {episode_ids.shape}, "
+                    f"expected {is_demo.shape}"
+                )
         demo_rows = np.flatnonzero(is_demo)
         agent_rows = np.flatnonzero(~is_demo)
+        slots = np.empty(is_demo.size, dtype=np.int64)
         if demo_rows.size:
-            self._write(self._demo_slots(demo_rows.size), demo_rows, fields)
+            slots[demo_rows] = self._demo_slots(demo_rows.size)
+            self._write(slots[demo_rows], demo_rows, fields)
         if agent_rows.size:
-            self._write(self._agent_slots(agent_rows.size), agent_rows, fields)
+            slots[agent_rows] = self._agent_slots(agent_rows.size)
+            self._write(slots[agent_rows], agent_rows, fields)
+        if episode_ids is not None:
+            self._link(slots, episode_ids, fields["terminated"])
 
     def sample(self, batch_size: int, beta: float) -> Batch:
         if len(self) == 0:
@@ -126,6 +167,9 @@ class ReplayBuffer:
             idx, p = self.tree.sample(batch_size, self.rng)
         weights = (p * (1.0 / p.min())) ** -beta if beta > 0 else np.ones(batch_size)
         rows = self.data.take(idx, axis=0)
+        horizon = np.ones(batch_size, dtype=np.float32)
+        if self.n_step > 1:
+            self._n_step_rows(idx, rows, horizon)
         cols = self._cols  # numpy views wrapped by torch: no torch indexing ops per batch
         return Batch(
             obs=torch.from_numpy(rows[:, cols["obs"]]),
@@ -133,10 +177,37 @@ class ReplayBuffer:
             rewards=torch.from_numpy(rows[:, cols["rewards"].start]),
             next_obs=torch.from_numpy(rows[:, cols["next_obs"]]),
             terminated=torch.from_numpy(rows[:, cols["terminated"].start]),
+            horizon=torch.from_numpy(horizon),
             weights=torch.from_numpy(weights.astype(np.float32)),
             is_demo=torch.from_numpy(idx < self.n_demo),
             indices=idx,
         )
+
+    def _n_step_rows(self, idx: np.ndarray, rows: np.ndarray, horizon: np.ndarray) -> None:
+        """Turn the gathered one-step ``rows`` into n-step ones in place: follow each slot's
+        links while its episode goes on, adding ``gamma^k r_{t+k}`` and taking the last
+        ``next_obs`` and ``terminated``; ``horizon`` counts the rewards summed."""
+        cols = self._cols
+        r, term = cols["rewards"].start, cols["terminated"].start
+        cur = idx.copy()
+        scale = np.ones(idx.size)
+        going = np.ones(idx.size, dtype=bool)
+        for _ in range(1, self.n_step):
+            going &= (rows[:, term] == 0) & (self._next[cur] >= 0)
+            rows_on = np.flatnonzero(going)
+            nxt = self._next[cur[rows_on]]
+            same = self._episode[nxt] == self._episode[cur[rows_on]]
+            going[rows_on[~same]] = False
+            rows_on, nxt = rows_on[same], nxt[same]
+            if not rows_on.size:
+                return
+            step = self.data.take(nxt, axis=0)
+            scale[rows_on] *= self.gamma
+            rows[rows_on, r] += scale[rows_on] * step[:, r]
+            rows[rows_on, cols["next_obs"]] = step[:, cols["next_obs"]]
+            rows[rows_on, term] = step[:, term]
+            horizon[rows_on] += 1
+            cur[rows_on] = nxt
 
     def _capped_sample(self, batch_size: int) -> tuple[np.ndarray | None, np.ndarray | None]:
         """Sampling under ``demo_share_max`` where the cap binds (else ``(None, None)``):
@@ -268,6 +339,14 @@ class ReplayBuffer:
                 src = np.arange(old, old + moved)
                 dst_slots = np.arange(dst, dst + moved)
                 self.data[dst_slots] = self.data[src]
+                self._next[dst_slots] = self._next[src]
+                self._episode[dst_slots] = self._episode[src]
+                into = (self._next >= old) & (self._next < old + moved)
+                self._next[into] += dst - old
+                self._tail = {
+                    ep: slot + dst - old if old <= slot < old + moved else slot
+                    for ep, slot in self._tail.items()
+                }
                 self.tree.update(dst_slots, self.tree.get(src), checked=False)
             self.n_agent = survivors + moved
         else:
@@ -302,6 +381,25 @@ class ReplayBuffer:
         for name, values in fields.items():
             self.data[slots, self._cols[name]] = values[rows].reshape(rows.size, -1)
         self.tree.update(slots, np.full(slots.size, self.max_priority**self.alpha))
+        self._next[slots] = -1
+        self._episode[slots] = _NO_EPISODE
+
+    def _link(self, slots: np.ndarray, episode_ids: np.ndarray, terminated: np.ndarray) -> None:
+        """Link each new step (in call order) to the previous step of its episode, if that
+        slot still holds the episode; an episode that terminated has no next step."""
+        self._episode[slots] = episode_ids
+        for slot, episode, ended in zip(
+            slots.tolist(), episode_ids.tolist(), terminated.tolist(), strict=True
+        ):
+            prev = self._tail.pop(episode, None)
+            if prev is not None and self._episode[prev] == episode:
+                self._next[prev] = slot
+            if not ended:
+                self._tail[episode] = slot
+
+
+_NO_EPISODE = np.iinfo(np.int64).min
+"""The episode of a slot written without ``episode_ids`` (never linked)."""
 
 
 def _columns(obs_dim: int, act_dim: int) -> dict[str, slice]:

@@ -144,6 +144,8 @@ class Trainer:
             eps_demo=config.per_eps_demo,
             seed=seed,
             demo_share_max=config.demo_share_max,
+            n_step=config.n_step,
+            gamma=config.gamma,
         )
         self.demos = DemoSelection(pool, world, self.buffer, config)
         self.noise = ExplorationNoise(config, seed=seed)
@@ -238,6 +240,7 @@ class Trainer:
             batch.next_obs,
             batch.terminated,
             np.full(len(batch), is_demo),
+            episode_ids=batch.episode_ids,
         )
 
     # -- self-play -------------------------------------------------------------------------
@@ -284,6 +287,7 @@ class Trainer:
             next_obs[None],
             np.array([terminated]),
             np.zeros(1, dtype=bool),
+            episode_ids=np.array([-self.episodes]),  # never a pool id: those are > 0
         )
         self.rewards.append(float(reward))
         ep.total += reward

@@ -1,11 +1,13 @@
 """One gradient step of DDPG / DDPGfD / TD3 on a sampled batch, two ways that compute the same.
 
 The step (REFERENCE.md sections 1 and 5):
-- TD target ``y = r * reward_scale + gamma * (1 - terminated) * min_k Q'_k(s', a')`` (a
+- TD target ``y = r * reward_scale + gamma^h * (1 - terminated) * min_k Q'_k(s', a')`` (a
   collision plus ``gamma * crash_bootstrap_penalty / (1 - gamma)`` when that is set) with
   ``a' = clip(pi'(s') + clip(N(0, target_noise), +-target_noise_clip) * half_range)``; the min
   runs over one critic (DDPG) or two (``twin_critics``, clipped double-Q). Bootstrapping stops
   at ``terminated`` and goes on through ``truncated`` (a time limit is not a terminal state).
+  ``h`` is the row's horizon: 1, or with ``n_step`` the rewards the replay buffer summed into
+  ``r`` (``app.learner.replay``), ``s'`` then being the state after the last of them.
 - Each critic ``k`` descends ``mean_i w_i (y_i - Q_k(s_i, a_i))^2`` (PER importance weights).
 - Every ``policy_delay``-th step the actor descends ``-mean Q_1(s, pi(s))`` (plus, with
   ``bc_weight`` > 0, ``bc_weight * mean|Q_1(s, a)| * mean over kept demonstration rows of
@@ -59,15 +61,18 @@ def td_target(
     rewards: torch.Tensor,
     next_q: torch.Tensor,
     terminated: torch.Tensor,
+    horizon: torch.Tensor,
     gamma: float,
     crash_value: float = 0.0,
 ) -> torch.Tensor:
-    """``r + gamma * (1 - terminated) * Q'(s', pi'(s'))``; truncation still bootstraps; a
-    collision (terminated with a negative reward; an arrival's is positive) bootstraps
-    ``crash_value`` instead of nothing (``LearnerConfig.crash_value``)."""
-    target = rewards + gamma * (1.0 - terminated) * next_q
+    """``r + gamma^h * (1 - terminated) * Q'(s', pi'(s'))``; truncation still bootstraps; a
+    collision (terminated with a negative reward; an arrival's is positive; one-step rows
+    only, ``LearnerConfig`` refuses it with ``n_step``) bootstraps ``crash_value`` instead of
+    nothing (``LearnerConfig.crash_value``)."""
+    discount = torch.pow(gamma, horizon)
+    target = rewards + discount * (1.0 - terminated) * next_q
     if crash_value:
-        target = target + gamma * crash_value * terminated * (rewards < 0)
+        target = target + discount * crash_value * terminated * (rewards < 0)
     return target
 
 
@@ -186,6 +191,7 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
                 batch.rewards * cfg.reward_scale,
                 next_q,
                 batch.terminated,
+                batch.horizon,
                 cfg.gamma,
                 cfg.crash_value,
             )
@@ -242,7 +248,12 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
             [backprop.critic_forward(t, batch.next_obs, next_pi).q for t in agent.critic_targets]
         ).amin(0)
         target = td_target(
-            batch.rewards * cfg.reward_scale, next_q, batch.terminated, cfg.gamma, cfg.crash_value
+            batch.rewards * cfg.reward_scale,
+            next_q,
+            batch.terminated,
+            batch.horizon,
+            cfg.gamma,
+            cfg.crash_value,
         )
 
         passes = [backprop.critic_forward(c, batch.obs, batch.actions) for c in agent.critics]

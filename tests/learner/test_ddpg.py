@@ -15,7 +15,8 @@ from app.learner.updates import priorities, soft_update, td_target
 TINY = LearnerConfig(hidden=32, batch_size=16, learning_starts=16)
 
 
-def random_batch(n: int = 16, seed: int = 0, demo_every: int = 3) -> Batch:
+def random_batch(n: int = 16, seed: int = 0, demo_every: int = 3, n_step: int = 1) -> Batch:
+    """Rows of horizons 1 to ``n_step`` in turn (n-step rows, ``app.learner.replay``)."""
     g = torch.Generator().manual_seed(seed)
     return Batch(
         obs=torch.rand(n, 28, generator=g),
@@ -23,6 +24,7 @@ def random_batch(n: int = 16, seed: int = 0, demo_every: int = 3) -> Batch:
         rewards=torch.randn(n, generator=g),
         next_obs=torch.rand(n, 28, generator=g),
         terminated=(torch.arange(n) % 4 == 0).float(),
+        horizon=1.0 + torch.arange(n) % n_step,
         weights=torch.rand(n, generator=g) * 0.5 + 0.5,
         is_demo=torch.arange(n) % demo_every == 0,
         indices=np.arange(n),
@@ -61,6 +63,7 @@ def test_target_stops_at_terminated_and_bootstraps_through_truncated():
         torch.tensor([1.0, 1.0]),
         torch.tensor([10.0, 10.0]),
         torch.from_numpy(stored.copy()),
+        torch.ones(2),
         gamma=0.9,
     )
     np.testing.assert_allclose(y.numpy(), [1.0, 1.0 + 0.9 * 10.0])
@@ -75,7 +78,7 @@ def test_a_collision_bootstraps_the_crash_value_and_nothing_else_changes():
     rewards = torch.tensor([-200.0, 100.0, 5.0])
     terminated = torch.tensor([1.0, 1.0, 0.0])
     next_q = torch.tensor([50.0, 50.0, 50.0])
-    y = td_target(rewards, next_q, terminated, cfg.gamma, cfg.crash_value)
+    y = td_target(rewards, next_q, terminated, torch.ones(3), cfg.gamma, cfg.crash_value)
     np.testing.assert_allclose(y.numpy(), [-1100.0, 100.0, 5.0 + 0.9 * 50.0], rtol=1e-6)
     scaled = cfg.replace(reward_scale=0.1)
     assert scaled.crash_value == pytest.approx(-100.0)  # in the scaled units of the target
@@ -93,10 +96,10 @@ def test_a_crash_bootstrap_that_is_no_penalty_or_has_no_horizon_is_refused(field
 
 def test_update_uses_the_targets_and_weights():
     agent = DDPGAgent(TINY, seed=0)
-    batch = random_batch()
+    batch = random_batch(n_step=3)
     with torch.no_grad():
         next_q = agent.critic_target(batch.next_obs, agent.actor_target(batch.next_obs))
-        y = batch.rewards + 0.9 * (1 - batch.terminated) * next_q
+        y = batch.rewards + 0.9**batch.horizon * (1 - batch.terminated) * next_q
         q = agent.critic(batch.obs, batch.actions)
     stats = agent.update(batch)
     expected = (batch.weights * (y - q) ** 2).mean()
@@ -125,7 +128,7 @@ def test_priority_terms_and_grad_a_from_the_shared_backward_pass():
     # reference, computed the plain way before the update changes the critic
     with torch.no_grad():
         next_q = agent.critic_target(batch.next_obs, agent.actor_target(batch.next_obs))
-        y = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
+        y = td_target(batch.rewards, next_q, batch.terminated, batch.horizon, cfg.gamma)
     a = batch.actions.clone().requires_grad_(True)
     q = agent.critic(batch.obs, a)
     (grad_a,) = torch.autograd.grad(q.sum(), a)
@@ -232,7 +235,7 @@ def test_critic_step_equals_the_autograd_critic_loss_step():
     agent.update(batch)
     with torch.no_grad():
         next_q = reference.critic_target(batch.next_obs, reference.actor_target(batch.next_obs))
-        y = td_target(batch.rewards, next_q, batch.terminated, cfg.gamma)
+        y = td_target(batch.rewards, next_q, batch.terminated, batch.horizon, cfg.gamma)
     critic = reference.critic
     loss = (batch.weights * (y - critic(batch.obs, batch.actions)).square()).mean()
     assert_one_adam_step_of(loss, critic, reference.critic_opt.state_dict(), 1e-2, agent.critic)

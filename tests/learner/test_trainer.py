@@ -287,3 +287,36 @@ def test_a_capped_run_learns_from_a_capped_share_of_demonstrations(sqlite_pool, 
     assert trainer.buffer.n_demo == 3 * trainer.buffer.n_agent
     assert window.updates > 10
     assert window.means()["demo_fraction"] == pytest.approx(0.2, abs=0.05)
+
+
+def test_an_n_step_run_sums_each_episodes_own_rewards(sqlite_pool, tmp_path):
+    """``n_step`` reaches the run's batches through the pool: a demonstration row's reward is
+    its episode's next n stored rewards, discounted, and the agent's own rows link too."""
+    from app.game.env import NavEnv
+
+    pool = sqlite_pool
+    for seed in range(2):
+        store_scripted_episode(pool, seed=seed)
+    config = tiny_config(n_step=3, gamma=0.5, eval_every=0)
+    run_id = pool.create_run("cluttered", "ddpgfd", config.to_dict())
+    trainer = make_trainer(pool, run_id, "ddpgfd", config, 30, 0, tmp_path)
+    trainer.resume()
+    trainer.env = NavEnv("cluttered", SHORT_ENV)
+    try:
+        while trainer.env_steps < 30:
+            trainer._env_step()
+    finally:
+        trainer.env.close()
+    stored = {}
+    for chunk in pool.read_transitions(0, sources=["scripted"], world="cluttered"):
+        for episode, reward in zip(chunk.episode_ids.tolist(), chunk.rewards.tolist(), strict=True):
+            stored.setdefault(episode, []).append(reward)
+    (_, rewards), *_ = sorted(stored.items())
+    batch = trainer.buffer.sample(2000, 0.0)
+    row = int(np.flatnonzero(batch.indices == 0)[0])  # the first demonstration step
+    assert batch.horizon[row].item() == 3.0
+    assert batch.rewards[row].item() == pytest.approx(
+        rewards[0] + 0.5 * rewards[1] + 0.25 * rewards[2]
+    )
+    own = ~batch.is_demo.numpy()
+    assert own.any() and batch.horizon.numpy()[own].max() == 3.0

@@ -34,15 +34,20 @@ def assert_same_networks(a: DDPGAgent, b: DDPGAgent) -> None:
 @pytest.mark.parametrize("preset", sorted(PRESETS))
 @pytest.mark.parametrize(
     "terms",
-    [{}, {"bc_weight": 0.4}, {"actor_preact_weight": 0.01}, {"crash_bootstrap_penalty": -1.0}],
-    ids=["", "bc", "preact", "crash"],
-)
+    [{}, {"bc_weight": 0.4}, {"actor_preact_weight": 0.01}, {"crash_bootstrap_penalty": -1.0},
+     {"n_step": 3}],
+    ids=["", "bc", "preact", "crash", "n_step"],
+)  # fmt: skip
 def test_fast_path_equals_autograd_for_every_preset(preset, terms):
     """Three steps (an actor step, a critic-only step under policy_delay 2, an actor step):
     same weights, priorities and metrics by both paths, with the same smoothing noise."""
-    fast, slow = twins(preset_config(preset, **SMALL, **terms))
+    config = preset_config(preset, **SMALL, **terms)
+    fast, slow = twins(config)
+    # seeds 10-12 with n-step rows give a td3 critic weight a gradient of 1e-10, where Adam's
+    # step (g / (|g| + 1e-8)) turns the two paths' rounding into a 0.05 lr difference
+    base = 20 if config.n_step > 1 else 10
     for i in range(3):
-        batch = random_batch(seed=10 + i)
+        batch = random_batch(seed=base + i, n_step=config.n_step)
         torch.manual_seed(100 + i)
         got = fast.update(batch)
         torch.manual_seed(100 + i)
@@ -67,7 +72,7 @@ def test_clipped_double_q_takes_the_smaller_target():
     with torch.no_grad():
         a2 = agent.actor_target(batch.next_obs)
         q1, q2 = (t(batch.next_obs, a2) for t in agent.critic_targets)
-        y = td_target(batch.rewards, torch.minimum(q1, q2), batch.terminated, 0.9)
+        y = td_target(batch.rewards, torch.minimum(q1, q2), batch.terminated, batch.horizon, 0.9)
         q = agent.critic(batch.obs, batch.actions)
     stats = agent.update(batch)
     expected = (batch.weights * (y - q) ** 2).mean()
