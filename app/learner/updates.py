@@ -76,6 +76,18 @@ def td_target(
     return target
 
 
+def batch_target(batch: Batch, next_q: torch.Tensor, config: LearnerConfig) -> torch.Tensor:
+    """The TD target of a sampled batch (rewards scaled, each row's horizon, the crash value)."""
+    return td_target(
+        batch.rewards * config.reward_scale,
+        next_q,
+        batch.terminated,
+        batch.horizon,
+        config.gamma,
+        config.crash_value,
+    )
+
+
 def soft_update(target: list[torch.Tensor], source: list[torch.Tensor], tau: float) -> None:
     """``target <- (1 - tau) * target + tau * source``, one fused call per network."""
     with torch.no_grad():
@@ -187,14 +199,7 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
             next_q = torch.stack(
                 [t(batch.next_obs, next_pi).float() for t in agent.critic_targets]
             ).amin(0)
-            target = td_target(
-                batch.rewards * cfg.reward_scale,
-                next_q,
-                batch.terminated,
-                batch.horizon,
-                cfg.gamma,
-                cfg.crash_value,
-            )
+            target = batch_target(batch, next_q, cfg)
         actions = batch.actions.clone().requires_grad_(True)
         qs = [critic(batch.obs, actions).float() for critic in agent.critics]
         (grad_a,) = torch.autograd.grad(qs[0].sum(), actions, retain_graph=True)
@@ -247,14 +252,7 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
         next_q = torch.stack(
             [backprop.critic_forward(t, batch.next_obs, next_pi).q for t in agent.critic_targets]
         ).amin(0)
-        target = td_target(
-            batch.rewards * cfg.reward_scale,
-            next_q,
-            batch.terminated,
-            batch.horizon,
-            cfg.gamma,
-            cfg.crash_value,
-        )
+        target = batch_target(batch, next_q, cfg)
 
         passes = [backprop.critic_forward(c, batch.obs, batch.actions) for c in agent.critics]
         units = [

@@ -263,27 +263,33 @@ def test_warmup_waits_for_own_steps_however_many_demonstrations(sqlite_pool, tmp
     assert first_update == 30
 
 
-def test_a_capped_run_learns_from_a_capped_share_of_demonstrations(sqlite_pool, tmp_path):
-    """``demo_share_max`` reaches the run's batches: with several times more demonstrations
-    than own steps, the sampled share (the ``demo_fraction`` metric) stays near the cap."""
+def self_play_with_demos(pool, tmp_path, config, steps: int, demo_episodes: int):
+    """A ddpgfd trainer after ``steps`` own steps (updating as a run does) beside
+    ``demo_episodes`` stored scripted episodes; returns it and its metrics window."""
     from app.game.env import NavEnv
     from app.learner.trainer import _Window
 
-    pool = sqlite_pool
-    for seed in range(3):
+    for seed in range(demo_episodes):
         store_scripted_episode(pool, seed=seed)
-    config = tiny_config(demo_share_max=0.2, updates_per_step=1.0, eval_every=0)
     run_id = pool.create_run("cluttered", "ddpgfd", config.to_dict())
-    trainer = make_trainer(pool, run_id, "ddpgfd", config, 40, 0, tmp_path)
+    trainer = make_trainer(pool, run_id, "ddpgfd", config, steps, 0, tmp_path)
     trainer.resume()
     trainer.env = NavEnv("cluttered", SHORT_ENV)
     window = _Window(0.0)
     try:
-        while trainer.env_steps < 40:
+        while trainer.env_steps < steps:
             trainer._env_step()
             trainer._maybe_update(window)
     finally:
         trainer.env.close()
+    return trainer, window
+
+
+def test_a_capped_run_learns_from_a_capped_share_of_demonstrations(sqlite_pool, tmp_path):
+    """``demo_share_max`` reaches the run's batches: with several times more demonstrations
+    than own steps, the sampled share (the ``demo_fraction`` metric) stays near the cap."""
+    config = tiny_config(demo_share_max=0.2, updates_per_step=1.0, eval_every=0)
+    trainer, window = self_play_with_demos(sqlite_pool, tmp_path, config, 40, 3)
     assert trainer.buffer.n_demo == 3 * trainer.buffer.n_agent
     assert window.updates > 10
     assert window.means()["demo_fraction"] == pytest.approx(0.2, abs=0.05)
@@ -292,23 +298,10 @@ def test_a_capped_run_learns_from_a_capped_share_of_demonstrations(sqlite_pool, 
 def test_an_n_step_run_sums_each_episodes_own_rewards(sqlite_pool, tmp_path):
     """``n_step`` reaches the run's batches through the pool: a demonstration row's reward is
     its episode's next n stored rewards, discounted, and the agent's own rows link too."""
-    from app.game.env import NavEnv
-
-    pool = sqlite_pool
-    for seed in range(2):
-        store_scripted_episode(pool, seed=seed)
     config = tiny_config(n_step=3, gamma=0.5, eval_every=0)
-    run_id = pool.create_run("cluttered", "ddpgfd", config.to_dict())
-    trainer = make_trainer(pool, run_id, "ddpgfd", config, 30, 0, tmp_path)
-    trainer.resume()
-    trainer.env = NavEnv("cluttered", SHORT_ENV)
-    try:
-        while trainer.env_steps < 30:
-            trainer._env_step()
-    finally:
-        trainer.env.close()
+    trainer, _ = self_play_with_demos(sqlite_pool, tmp_path, config, 30, 2)
     stored = {}
-    for chunk in pool.read_transitions(0, sources=["scripted"], world="cluttered"):
+    for chunk in sqlite_pool.read_transitions(0, sources=["scripted"], world="cluttered"):
         for episode, reward in zip(chunk.episode_ids.tolist(), chunk.rewards.tolist(), strict=True):
             stored.setdefault(episode, []).append(reward)
     (_, rewards), *_ = sorted(stored.items())
