@@ -78,6 +78,14 @@ class LearnerConfig:
     'bfloat16' (both factors rounded to bfloat16, the product accumulated and returned in
     float32; Adam, the targets and the priorities stay float32). bfloat16 is several times
     faster on CPUs with AMX or AVX512-BF16 and slower on others (``navcoach bench learner``)."""
+    critic_layer_norm: bool = False
+    """LayerNorm on each of the critic's hidden layers, before its ReLU. Why: a critic
+    trained beside demonstrations extrapolates to the actions they do not hold, and the
+    actor climbs that error (this project's runs: Q of the actor's action on demonstrated
+    states above the demonstrated action's, then collisions); normalised features bound how
+    far Q can grow away from the data (Ball et al. 2023, RLPD, which mixes offline and online
+    data as DDPGfD does). The update then takes the autograd path (``fast_path`` does not
+    cover it). Off is the paper's critic."""
     device: str = "auto"
     """Torch device of the networks and the update: 'cpu', 'cuda', or 'auto' (CUDA where this
     machine has it, else the CPU). 'cuda' on a machine without CUDA is refused at start."""

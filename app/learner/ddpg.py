@@ -36,7 +36,10 @@ class DDPGAgent:
     def __init__(self, config: LearnerConfig, seed: int = 0):
         self.config = config
         self.device = resolve_device(config.device)
-        self.fast_path = config.fast_path and self.device.type == "cpu"
+        # the hand-written passes cover the paper's critic, not a normalised one
+        self.fast_path = (
+            config.fast_path and self.device.type == "cpu" and not config.critic_layer_norm
+        )
         if (
             config.update_precision == "bfloat16"
             and self.device.type == "cpu"
@@ -50,7 +53,8 @@ class DDPGAgent:
         torch.manual_seed(seed)
         self.actor = Actor(config.hidden).to(self.device)
         self.critics = [
-            Critic(config.hidden).to(self.device) for _ in range(2 if config.twin_critics else 1)
+            Critic(config.hidden, layer_norm=config.critic_layer_norm).to(self.device)
+            for _ in range(2 if config.twin_critics else 1)
         ]
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_targets = [copy.deepcopy(c).requires_grad_(False) for c in self.critics]

@@ -51,17 +51,32 @@ class Critic(nn.Module):
     concatenation. Split, the state's share can be computed once per update for two actions
     (:mod:`app.learner.backprop`, which holds the update's own forward and backward passes;
     these modules serve acting, evaluation, export and the tests' autograd references).
+
+    With ``layer_norm``, each hidden layer is normalised before its ReLU
+    (``LearnerConfig.critic_layer_norm``); the hand-written passes do not cover it.
     """
 
-    def __init__(self, hidden: int = 500, obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM):
+    def __init__(
+        self,
+        hidden: int = 500,
+        obs_dim: int = OBS_DIM,
+        act_dim: int = ACT_DIM,
+        layer_norm: bool = False,
+    ):
         super().__init__()
         self.state_in = nn.Linear(obs_dim, hidden)
         self.merge_state = nn.Linear(hidden, hidden)
         self.merge_action = nn.Linear(act_dim, hidden, bias=False)
         self.third = nn.Linear(hidden, hidden)
         self.q_out = nn.Linear(hidden, 1)
+        self.layer_norm = layer_norm
+        norm = nn.LayerNorm if layer_norm else nn.Identity
+        self.norms = nn.ModuleList([norm(hidden) for _ in range(3)])
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        h1 = torch.relu_(self.state_in(obs))
-        h2 = torch.relu_(torch.addmm(self.merge_state(h1), action, self.merge_action.weight.t()))
-        return self.q_out(torch.relu_(self.third(h2))).squeeze(-1)
+        n1, n2, n3 = self.norms
+        h1 = torch.relu_(n1(self.state_in(obs)))
+        h2 = torch.relu_(
+            n2(torch.addmm(self.merge_state(h1), action, self.merge_action.weight.t()))
+        )
+        return self.q_out(torch.relu_(n3(self.third(h2)))).squeeze(-1)

@@ -185,3 +185,25 @@ def test_the_preactivation_term_pulls_a_saturated_actor_off_its_bounds(fast_path
 
     assert speed_preactivation(0.0) > 7.5
     assert speed_preactivation(1.0) < 4.0
+
+
+def test_a_normalised_critic_takes_the_autograd_path_and_learns():
+    """``critic_layer_norm``: the fast path does not cover it, so the agent updates through
+    autograd on every preset; repeated steps on one batch fit its targets."""
+    config = preset_config("td3fd", **SMALL, critic_layer_norm=True)
+    agent = DDPGAgent(config, seed=0)
+    assert not agent.fast_path
+    assert all(isinstance(n, torch.nn.LayerNorm) for c in agent.critics for n in c.norms)
+    plain = DDPGAgent(config.replace(critic_layer_norm=False), seed=0)
+    assert plain.fast_path and not list(plain.critic.norms.parameters())
+    batch = random_batch(seed=3)
+    first = agent.update(batch).metrics["critic_loss"].item()
+    for _ in range(30):
+        last = agent.update(batch).metrics["critic_loss"].item()
+    assert last < 0.5 * first
+    copy = DDPGAgent(config, seed=1)
+    copy.load_state_dict(agent.state_dict())
+    with torch.no_grad():
+        torch.testing.assert_close(
+            copy.critic(batch.obs, batch.actions), agent.critic(batch.obs, batch.actions)
+        )
