@@ -53,7 +53,10 @@ class LearnerConfig:
     through n bootstraps of a critic that does not know them yet, which is how a young critic
     comes to rate speed near obstacles above turning away. Older steps were driven by an
     older policy, so the sum is biased off-policy: keep n small. 1 is the paper's method.
-    Not with ``crash_bootstrap_penalty`` (its collision test reads a one-step reward)."""
+    Not with ``crash_bootstrap_penalty`` (its collision test reads a one-step reward).
+    Measured at 5 (session 10, docs/results/README.md): the corridor's served actors arrived
+    57-95 times in 100 against 20-72 without it (5 seeds, not distinguishable); in the
+    cluttered world one seed of 3 never arrived."""
     reward_scale: float = 1.0
     """Factor on every reward in the TD target, for the reward-scale ablation. The pool keeps
     the unscaled rewards and the reported step rewards are unscaled; Q values (and the mean Q
