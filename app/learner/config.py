@@ -56,7 +56,7 @@ class LearnerConfig:
     Not with ``crash_bootstrap_penalty`` (its collision test reads a one-step reward).
     Measured at 5 (session 10, docs/results/README.md): the corridor's served actors arrived
     57-95 times in 100 against 20-72 without it (5 seeds, not distinguishable); in the
-    cluttered world one seed of 3 never arrived."""
+    cluttered world 4 of 5 seeds met the issue-13 target and one never arrived."""
     reward_scale: float = 1.0
     """Factor on every reward in the TD target, for the reward-scale ablation. The pool keeps
     the unscaled rewards and the reported step rewards are unscaled; Q values (and the mean Q
