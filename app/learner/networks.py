@@ -69,7 +69,6 @@ class Critic(nn.Module):
         self.merge_action = nn.Linear(act_dim, hidden, bias=False)
         self.third = nn.Linear(hidden, hidden)
         self.q_out = nn.Linear(hidden, 1)
-        self.layer_norm = layer_norm
         norm = nn.LayerNorm if layer_norm else nn.Identity
         self.norms = nn.ModuleList([norm(hidden) for _ in range(3)])
 

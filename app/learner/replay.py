@@ -138,7 +138,7 @@ class ReplayBuffer:
     ) -> None:
         """Copy N transitions in, each at the current maximum priority. ``episode_ids`` (one
         int per row, rows of an episode in time order, within and across calls) links each
-        step to its episode's next one for n-step returns; without them nothing is linked."""
+        step to its episode's next one for n-step returns (with ``n_step`` > 1 only)."""
         fields, is_demo = self._checked(obs, actions, rewards, next_obs, terminated, is_demo)
         if episode_ids is not None:
             episode_ids = np.asarray(episode_ids, dtype=np.int64)
@@ -156,7 +156,7 @@ class ReplayBuffer:
         if agent_rows.size:
             slots[agent_rows] = self._agent_slots(agent_rows.size)
             self._write(slots[agent_rows], agent_rows, fields)
-        if episode_ids is not None:
+        if episode_ids is not None and self.n_step > 1:  # links serve n-step sums only
             self._link(slots, episode_ids, fields["terminated"])
 
     def sample(self, batch_size: int, beta: float) -> Batch:
@@ -339,14 +339,8 @@ class ReplayBuffer:
                 src = np.arange(old, old + moved)
                 dst_slots = np.arange(dst, dst + moved)
                 self.data[dst_slots] = self.data[src]
-                self._next[dst_slots] = self._next[src]
-                self._episode[dst_slots] = self._episode[src]
-                into = (self._next >= old) & (self._next < old + moved)
-                self._next[into] += dst - old
-                self._tail = {
-                    ep: slot + dst - old if old <= slot < old + moved else slot
-                    for ep, slot in self._tail.items()
-                }
+                if self.n_step > 1:
+                    self._move_links(src, dst_slots)
                 self.tree.update(dst_slots, self.tree.get(src), checked=False)
             self.n_agent = survivors + moved
         else:
@@ -383,6 +377,19 @@ class ReplayBuffer:
         self.tree.update(slots, np.full(slots.size, self.max_priority**self.alpha))
         self._next[slots] = -1
         self._episode[slots] = _NO_EPISODE
+
+    def _move_links(self, src: np.ndarray, dst: np.ndarray) -> None:
+        """Steps copied from the contiguous slots ``src`` to ``dst`` keep their links, and
+        links and episode tails that pointed into ``src`` follow them."""
+        self._next[dst] = self._next[src]
+        self._episode[dst] = self._episode[src]
+        old, shift = int(src[0]), int(dst[0] - src[0])
+        into = (self._next >= old) & (self._next < old + src.size)
+        self._next[into] += shift
+        self._tail = {
+            ep: slot + shift if old <= slot < old + src.size else slot
+            for ep, slot in self._tail.items()
+        }
 
     def _link(self, slots: np.ndarray, episode_ids: np.ndarray, terminated: np.ndarray) -> None:
         """Link each new step (in call order) to the previous step of its episode, if that
