@@ -98,6 +98,10 @@ class ReportConfig:
     grid_points: int = 200
     early_steps: int = 5000
     """The demonstrations' share of the sampled batches is reported up to this step too."""
+    learner_steps: int = 10000
+    """The critic's loss on own rows and the batches' mean Q are averaged up to this step: a
+    seed that never learned to drive showed it there first (session 10: an n-step seed's
+    loss was 1,600-4,200 against 94-205, its mean Q -57 against -11)."""
 
 
 @dataclass
@@ -201,6 +205,10 @@ SEED_FIGURES = {
     "final_collisions": "served checkpoint, final evaluation (laser noise on): collisions",
     "final_arrivals_off": "served checkpoint, final evaluation (laser noise off): arrivals",
     "final_collisions_off": "served checkpoint, final evaluation (laser noise off): collisions",
+    "early_critic_loss_agent": f"critic's loss on own rows, mean over the first "
+    f"{ReportConfig.learner_steps:,} steps",
+    "early_q": f"mean Q of the sampled batches, mean over the first "
+    f"{ReportConfig.learner_steps:,} steps",
 }
 """What is measured per seed, and so gets a median and an interval."""
 
@@ -226,7 +234,17 @@ def _seed_figures(run: RunRecord, grid: np.ndarray, threshold: float | None, con
         "final_collisions": float(on.get("collisions", nan)),
         "final_arrivals_off": float(off.get("arrivals", nan)),
         "final_collisions_off": float(off.get("collisions", nan)),
+        "early_critic_loss_agent": series_mean(
+            run.collapse.get("critic_loss_agent", []), config.learner_steps
+        ),
+        "early_q": series_mean(run.q, config.learner_steps),
     }
+
+
+def series_mean(series: list[tuple[int, float]], up_to: int) -> float:
+    """The mean of a metric's rows up to step ``up_to`` (NaN without rows there)."""
+    values = [v for step, v in series if step <= up_to]
+    return float(np.mean(values)) if values else math.nan
 
 
 def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> Summary:

@@ -3,6 +3,7 @@ headline table against the targets, per-seed details, and the figures."""
 
 from __future__ import annotations
 
+import math
 import statistics
 from pathlib import Path
 
@@ -25,6 +26,8 @@ SERVED_TARGETS = {
 def _fmt(value, digits: int = 1, unit: str = "") -> str:
     if value is None:
         return "not reached"
+    if isinstance(value, float) and math.isnan(value):
+        return "n/a"  # not measured (a run without those metric rows)
     return f"{value:,.{digits}f}{unit}" if isinstance(value, float) else f"{value:,}{unit}"
 
 
@@ -347,15 +350,19 @@ def render(
         "",
         "| method | seed | run | first collision-free step | learner wall-clock | "
         "last eval: arrivals / collisions / timeouts | served checkpoint: step, its evaluation "
-        "| its final evaluation, noise on / off: arrivals, collisions |",
-        "|---|---|---|---|---|---|---|---|",
+        "| its final evaluation, noise on / off: arrivals, collisions "
+        f"| first {report.learner_steps:,} steps: critic's loss on own rows, mean Q |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for m in methods:
-        for run, first, last in zip(
-            sorted((r for r in runs if r.method == m), key=lambda r: r.seed),
-            free[m],
-            summary.final_eval[m],
-            strict=True,
+        early = summary.seed_figures[m]
+        for i, (run, first, last) in enumerate(
+            zip(
+                sorted((r for r in runs if r.method == m), key=lambda r: r.seed),
+                free[m],
+                summary.final_eval[m],
+                strict=True,
+            )
         ):
             tail = "n/a"
             if last is not None:
@@ -367,7 +374,8 @@ def render(
             lines.append(
                 f"| {m} | {run.seed} | {run.run_id} | {_fmt(first and first['step'])} | "
                 f"{_fmt(first and first['wall_s'], 0, ' s')} | {tail} | {_served(run)} "
-                f"| {_final(run)} |"
+                f"| {_final(run)} | {_fmt(early['early_critic_loss_agent'][i], 0)}, "
+                f"{_fmt(early['early_q'][i], 1)} |"
             )
     lines += _selection_rounds(runs)
     lines += ["", "## Figures", ""]

@@ -182,6 +182,27 @@ def test_per_seed_table_names_the_missions_that_collided():
     assert "20 / 2 / 0 (collided: missions 3, 17) |" in text
 
 
+def test_the_learners_first_steps_are_reported_per_seed_and_across_seeds():
+    """The critic's loss on own rows and the mean Q up to ``learner_steps`` (a seed that never
+    learned to drive showed it there first); a run without the metric rows reads n/a."""
+    data = runs()
+    data[2].collapse["critic_loss_agent"] = [(2_500, 100.0), (10_000, 300.0), (12_500, 9e9)]
+    s = summarize(data)
+    assert s.seed_figures["ddpg"]["early_critic_loss_agent"][1] == pytest.approx(200.0)
+    # ramp(15_000, 20.0): Q rises linearly from -5, so its rows up to 10,000 average 10/3
+    assert s.seed_figures["ddpg"]["early_q"][0] == pytest.approx(10 / 3)
+    assert s.intervals["ddpg"]["early_critic_loss_agent"].median == pytest.approx(200.0)
+    text = render(
+        world="cluttered", mode="quick", command="c", machine="m", measured="now", demos=1,
+        summary=s, runs=data, figures=[], report=ReportConfig(),
+    )  # fmt: skip
+    rows = {line.split(" | ")[1]: line for line in text.splitlines() if line.startswith("| ddpg |")}
+    assert rows["1"].endswith("| 200, 3.3 |") and rows["0"].endswith("| n/a, 3.3 |")
+    assert "| critic's loss on own rows, mean over the first 10,000 steps | 200 (200 to 200)" in (
+        text
+    )
+
+
 @pytest.mark.parametrize(
     ("text", "error"),
     [
