@@ -57,6 +57,13 @@ class LearnerConfig:
     Measured at 5 (session 10, docs/results/README.md): the corridor's served actors arrived
     57-95 times in 100 against 20-72 without it (5 seeds, not distinguishable); in the
     cluttered world 4 of 5 seeds met the issue-13 target and one never arrived."""
+    n_step_demos_only: bool = False
+    """With ``n_step`` > 1, sum only demonstration rows; the agent's own rows keep one-step
+    targets. Why: the seed that never arrived with ``n_step=5`` (session 10) had a critic loss
+    on its own rows of 1,600-4,200 against 94-205 without n-step, and a mean Q of -57 against
+    -11. Its own early steps are exploration (noise, a young actor), so their sums are the
+    off-policy and high-variance ones, while a demonstration's sum is what the demonstrator's
+    policy earned, the value DDPGfD's n-step loss is there to propagate."""
     reward_scale: float = 1.0
     """Factor on every reward in the TD target, for the reward-scale ablation. The pool keeps
     the unscaled rewards and the reported step rewards are unscaled; Q values (and the mean Q
@@ -307,6 +314,11 @@ class LearnerConfig:
             raise LearnerConfigError(
                 "learner config fields 'n_step' > 1 and 'crash_bootstrap_penalty' cannot be "
                 "combined: the crash bootstrap recognises a collision by a one-step reward"
+            )
+        if self.n_step_demos_only and self.n_step == 1:
+            raise LearnerConfigError(
+                "learner config field 'n_step_demos_only' needs 'n_step' > 1: with one-step "
+                "returns nothing is summed"
             )
         if self.per_eps <= 0:
             raise LearnerConfigError(

@@ -25,7 +25,9 @@ steps interleave with other players' in the pool, so neighbouring slots are not 
 episode), and a link counts only while the slot it points to still holds that episode.
 Why: a collision's -200 and the proximity penalties before it then reach the states n steps
 earlier in one update, instead of through n bootstraps of a critic that has not learned them
-yet (DDPGfD and D4PG use n-step returns; REFERENCE.md).
+yet (DDPGfD and D4PG use n-step returns; REFERENCE.md). With ``n_step_demos_only`` only
+demonstration rows sum; the agent's own rows stay one-step (its exploring steps' sums are the
+off-policy, high-variance ones).
 
 The learner can hold demonstration slots out of sampling (moderation, a minimum quality) and
 weight each one's ``eps_D`` bonus (``select_demos``): a held-out slot has priority 0, which the
@@ -68,6 +70,7 @@ class ReplayBuffer:
     :param demo_share_max: the largest expected share of demonstrations in a batch (1: no cap).
     :param n_step: rewards summed per sampled transition (1: one-step returns).
     :param gamma: the discount of that sum (needed with ``n_step`` > 1).
+    :param n_step_demos_only: sum only demonstration rows; the agent's own stay one-step.
     """
 
     def __init__(
@@ -80,6 +83,7 @@ class ReplayBuffer:
         demo_share_max: float = 1.0,
         n_step: int = 1,
         gamma: float | None = None,
+        n_step_demos_only: bool = False,
         obs_dim: int = OBS_DIM,
         act_dim: int = ACT_DIM,
     ):
@@ -95,6 +99,7 @@ class ReplayBuffer:
         if n_step > 1 and (gamma is None or not 0.0 <= gamma <= 1.0):
             raise ReplayError(f"n_step {n_step} needs a discount gamma in [0, 1], got {gamma}")
         self.n_step = int(n_step)
+        self.n_step_demos_only = bool(n_step_demos_only)
         self.gamma = gamma
         self.alpha = float(alpha)
         self.demo_share_max = float(demo_share_max)
@@ -191,7 +196,7 @@ class ReplayBuffer:
         r, term = cols["rewards"].start, cols["terminated"].start
         cur = idx.copy()
         scale = np.ones(idx.size)
-        going = np.ones(idx.size, dtype=bool)
+        going = idx < self.n_demo if self.n_step_demos_only else np.ones(idx.size, dtype=bool)
         for _ in range(1, self.n_step):
             going &= (rows[:, term] == 0) & (self._next[cur] >= 0)
             rows_on = np.flatnonzero(going)

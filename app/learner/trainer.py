@@ -146,6 +146,7 @@ class Trainer:
             demo_share_max=config.demo_share_max,
             n_step=config.n_step,
             gamma=config.gamma,
+            n_step_demos_only=config.n_step_demos_only,
         )
         self.demos = DemoSelection(pool, world, self.buffer, config)
         self.noise = ExplorationNoise(config, seed=seed)

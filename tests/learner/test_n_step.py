@@ -96,6 +96,19 @@ def test_agent_steps_moved_by_arriving_demonstrations_keep_their_links():
     assert got[0] == (100 + 0.5 * 200, 52.0, 0.0, 2.0)
 
 
+def test_demonstrations_only_sum_their_own_rows_and_own_steps_stay_one_step():
+    buf = ReplayBuffer(16, alpha=0.0, n_step=3, gamma=0.5, seed=0, n_step_demos_only=True)
+    buf.add(*steps([1, 2, 4, 8], demo=True), episode_ids=np.full(4, 3))
+    buf.add(*steps([10, 20, 40], tag=50), episode_ids=np.full(3, -1))
+    got = every_slot(buf)
+    assert got[0] == (1 + 0.5 * 2 + 0.25 * 4, 3.0, 0.0, 3.0)  # a demonstration sums
+    assert [got[s] for s in (4, 5, 6)] == [
+        (10, 51.0, 0.0, 1.0),
+        (20, 52.0, 0.0, 1.0),
+        (40, 53.0, 0.0, 1.0),
+    ]  # the agent's own rows are the stored one-step ones
+
+
 def test_one_step_rows_are_the_stored_ones():
     linked = ReplayBuffer(8, alpha=0.0, seed=3)
     plain = ReplayBuffer(8, alpha=0.0, seed=3)
@@ -120,3 +133,5 @@ def test_bad_n_step_settings_are_refused():
         LearnerConfig(n_step=0)
     with pytest.raises(LearnerConfigError, match="cannot be combined"):
         LearnerConfig(n_step=3, crash_bootstrap_penalty=-10.0)
+    with pytest.raises(LearnerConfigError, match="'n_step_demos_only' needs 'n_step' > 1"):
+        LearnerConfig(n_step_demos_only=True)

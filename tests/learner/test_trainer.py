@@ -295,10 +295,12 @@ def test_a_capped_run_learns_from_a_capped_share_of_demonstrations(sqlite_pool, 
     assert window.means()["demo_fraction"] == pytest.approx(0.2, abs=0.05)
 
 
-def test_an_n_step_run_sums_each_episodes_own_rewards(sqlite_pool, tmp_path):
+@pytest.mark.parametrize("demos_only", [False, True])
+def test_an_n_step_run_sums_each_episodes_own_rewards(sqlite_pool, tmp_path, demos_only):
     """``n_step`` reaches the run's batches through the pool: a demonstration row's reward is
-    its episode's next n stored rewards, discounted, and the agent's own rows link too."""
-    config = tiny_config(n_step=3, gamma=0.5, eval_every=0)
+    its episode's next n stored rewards, discounted, and the agent's own rows link too, unless
+    ``n_step_demos_only`` keeps them one-step."""
+    config = tiny_config(n_step=3, gamma=0.5, eval_every=0, n_step_demos_only=demos_only)
     trainer, _ = self_play_with_demos(sqlite_pool, tmp_path, config, 30, 2)
     stored = {}
     for chunk in sqlite_pool.read_transitions(0, sources=["scripted"], world="cluttered"):
@@ -312,4 +314,4 @@ def test_an_n_step_run_sums_each_episodes_own_rewards(sqlite_pool, tmp_path):
         rewards[0] + 0.5 * rewards[1] + 0.25 * rewards[2]
     )
     own = ~batch.is_demo.numpy()
-    assert own.any() and batch.horizon.numpy()[own].max() == 3.0
+    assert own.any() and batch.horizon.numpy()[own].max() == (1.0 if demos_only else 3.0)
