@@ -39,7 +39,7 @@ from app.learner.updates import target_action, td_target
 
 UPDATE_TARGET = 1.3
 TD3_TARGET = 1.2
-TD3_VARIANTS = ("td3fd", "td3fd_autograd", "plain_td3")
+TD3_VARIANTS = ("td3fd", "td3fd_autograd", "td3fd_layer_norm", "plain_td3")
 PER_TARGET = 1_000_000.0
 PER_CAPACITY = 1_000_000
 QUICK_CAPACITY = 100_000
@@ -235,6 +235,7 @@ def bench_updates(
     agent = DDPGAgent(config, seed=0)
     td3 = DDPGAgent(td3_config, seed=0)
     td3_autograd = DDPGAgent(td3_config.replace(fast_path=False), seed=0)
+    td3_layer_norm = DDPGAgent(td3_config.replace(critic_layer_norm=True), seed=0)  # autograd
     bf16_agent = DDPGAgent(config.replace(update_precision="bfloat16"), seed=0)
     # same seed, same starting weights in every variant
     batch = _random_batch(batch_size, np.random.default_rng(0))
@@ -255,6 +256,7 @@ def bench_updates(
             "plain_autocast": lambda: autocast.update(batch),
             "td3fd": twice(td3.update),
             "td3fd_autograd": twice(td3_autograd.update),
+            "td3fd_layer_norm": twice(td3_layer_norm.update),
             "plain_td3": twice(plain_td3.update),
         },
         seconds,
@@ -357,18 +359,21 @@ def _report(args: argparse.Namespace, seconds: float, rounds: int) -> str:
         "TD3 (twin critics, target smoothing, actor and targets every second step; "
         "updates per second over whole two-step cycles): the `td3fd` update on the fast path "
         "and on the autograd path (both with priorities), against a plain PyTorch TD3 update "
-        "(CleanRL's td3_continuous_action.py, no priorities):",
+        "(CleanRL's td3_continuous_action.py, no priorities); last, `td3fd` with "
+        "`critic_layer_norm=true`, which takes the autograd path:",
         "",
         "| batch | td3fd, fast path | td3fd, autograd path | plain TD3 | fast vs plain "
-        f"| target >= {TD3_TARGET}x | autograd vs plain |",
-        "|---:|---:|---:|---:|---:|---|---:|",
+        f"| target >= {TD3_TARGET}x | autograd vs plain | td3fd + critic LayerNorm "
+        "| LayerNorm vs plain |",
+        "|---:|---:|---:|---:|---:|---|---:|---:|---:|",
     ]
     for bs, r in results.items():
         met = "met" if r["td3fd"].cpu / r["plain_td3"].cpu >= TD3_TARGET else "NOT met"
         lines.append(
             f"| {bs} | {_cell(r, 'td3fd')} | {_cell(r, 'td3fd_autograd')} "
             f"| {_cell(r, 'plain_td3')} | {_ratio(r, 'td3fd', 'plain_td3')} | {met} "
-            f"| {_ratio(r, 'td3fd_autograd', 'plain_td3')} |"
+            f"| {_ratio(r, 'td3fd_autograd', 'plain_td3')} | {_cell(r, 'td3fd_layer_norm')} "
+            f"| {_ratio(r, 'td3fd_layer_norm', 'plain_td3')} |"
         )
     lines += [
         "",

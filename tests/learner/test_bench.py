@@ -49,6 +49,7 @@ def test_update_bench_times_every_variant():
         "plain_autocast",
         "td3fd",
         "td3fd_autograd",
+        "td3fd_layer_norm",
         "plain_td3",
     }
     assert all(rate.cpu > 0 for rate in r.values())
@@ -65,6 +66,7 @@ def test_report_has_a_table_with_targets(monkeypatch):
             "plain_autocast": bench.Rate(20.0, 19.0),
             "td3fd": bench.Rate(13.0, 12.0),
             "td3fd_autograd": bench.Rate(9.0, 8.0),
+            "td3fd_layer_norm": bench.Rate(7.0, 6.0),
             "plain_td3": bench.Rate(10.0, 9.0),
         },
     )
@@ -74,5 +76,8 @@ def test_report_has_a_table_with_targets(monkeypatch):
     text = bench.run_bench(args)
     assert "| 32 | 10.0 (9.0) | 10.0 (9.0) | 1.00x | NOT met |" in text
     assert "| 32 | 30.0 (29.0) | 3.00x | 20.0 (19.0) | 2.00x | 1.50x |" in text
-    assert "| 32 | 13.0 (12.0) | 9.0 (8.0) | 10.0 (9.0) | 1.30x | met | 0.90x |" in text
+    assert (
+        "| 32 | 13.0 (12.0) | 9.0 (8.0) | 10.0 (9.0) | 1.30x | met | 0.90x | 7.0 (6.0) | 0.70x |"
+        in text
+    )
     assert "released code" in text
