@@ -64,6 +64,14 @@ class LearnerConfig:
     -11. Its own early steps are exploration (noise, a young actor), so their sums are the
     off-policy and high-variance ones, while a demonstration's sum is what the demonstrator's
     policy earned, the value DDPGfD's n-step loss is there to propagate."""
+    critic_huber_delta: float = 0.0
+    """Above this TD error the critic's loss grows linearly rather than squared (Huber, as
+    DQN clips its error), scaled so that below it the gradient is the squared error's: each
+    row's error counts at most ``delta``. Why: the seeds that never learned to drive had a
+    critic loss on their own rows of 1,600-7,100 (n-step sums of -100 proximity penalties and
+    a -200 crash) against 50-300 on the seeds that did; a few rows' errors of hundreds then
+    set the critic's step. The dashboard's ``critic_loss`` stays the squared error. 0 is the
+    paper's squared error."""
     reward_scale: float = 1.0
     """Factor on every reward in the TD target, for the reward-scale ablation. The pool keeps
     the unscaled rewards and the reported step rewards are unscaled; Q values (and the mean Q
@@ -279,6 +287,7 @@ class LearnerConfig:
             "per_eps_demo",
             "bc_weight",
             "actor_preact_weight",
+            "critic_huber_delta",
             "demo_pretrain_updates",
             "noise_sigma",
             "noise_sigma_final",

@@ -8,7 +8,8 @@ The step (REFERENCE.md sections 1 and 5):
   at ``terminated`` and goes on through ``truncated`` (a time limit is not a terminal state).
   ``h`` is the row's horizon: 1, or with ``n_step`` the rewards the replay buffer summed into
   ``r`` (``app.learner.replay``), ``s'`` then being the state after the last of them.
-- Each critic ``k`` descends ``mean_i w_i (y_i - Q_k(s_i, a_i))^2`` (PER importance weights).
+- Each critic ``k`` descends ``mean_i w_i (y_i - Q_k(s_i, a_i))^2`` (PER importance weights);
+  with ``critic_huber_delta`` the square is twice the Huber loss (:func:`critic_row_loss`).
 - Every ``policy_delay``-th step the actor descends ``-mean Q_1(s, pi(s))`` (plus, with
   ``bc_weight`` > 0, ``bc_weight * mean|Q_1(s, a)| * mean over kept demonstration rows of
   |pi(s) - a|^2``; a row is kept when it is a demonstration and, with ``bc_q_filter``, when
@@ -33,6 +34,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from app.game.layout import ACTION_HIGH, ACTION_LOW
 from app.learner import backprop
@@ -86,6 +88,21 @@ def batch_target(batch: Batch, next_q: torch.Tensor, config: LearnerConfig) -> t
         config.gamma,
         config.crash_value,
     )
+
+
+def critic_row_loss(target: torch.Tensor, q: torch.Tensor, config: LearnerConfig):
+    """Each row's critic loss: the squared TD error, or with ``critic_huber_delta`` twice
+    the Huber loss (the same gradient below delta, at most ``2 delta`` in size above)."""
+    if config.critic_huber_delta > 0:
+        return 2.0 * F.huber_loss(q, target, reduction="none", delta=config.critic_huber_delta)
+    return (target - q).square()
+
+
+def critic_row_error(td_error: torch.Tensor, config: LearnerConfig) -> torch.Tensor:
+    """The TD error as :func:`critic_row_loss` weighs it (its gradient over 2): clipped to
+    ``critic_huber_delta`` where that is set (the fast path's form of it)."""
+    delta = config.critic_huber_delta
+    return td_error.clamp(-delta, delta) if delta > 0 else td_error
 
 
 def soft_update(target: list[torch.Tensor], source: list[torch.Tensor], tau: float) -> None:
@@ -219,7 +236,7 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
                 )
                 actor_loss = actor_loss + cfg.bc_weight * q.abs().mean() * cloned
             actor_grads = torch.autograd.grad(actor_loss, list(agent.actor.parameters()))
-        critic_loss = sum((batch.weights * (target - q).square()).mean() for q in qs)
+        critic_loss = sum((batch.weights * critic_row_loss(target, q, cfg)).mean() for q in qs)
     agent.critic_opt.zero_grad(set_to_none=True)
     critic_loss.backward()
     agent.critic_opt.step()
@@ -267,7 +284,8 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
 
         n = target.shape[0]
         for critic, p, unit in zip(agent.critics, passes, units, strict=True):
-            backprop.critic_backward(critic, p, unit, (-2.0 / n) * batch.weights * (target - p.q))
+            error = critic_row_error(target - p.q, cfg)
+            backprop.critic_backward(critic, p, unit, (-2.0 / n) * batch.weights * error)
         agent.critic_opt.step()
 
         if actor_step:

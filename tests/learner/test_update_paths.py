@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from app.learner.config import PRESETS, LearnerConfigError, preset_config
+from app.learner import updates
+from app.learner.config import PRESETS, LearnerConfig, LearnerConfigError, preset_config
 from app.learner.ddpg import DDPGAgent
 from app.learner.updates import target_action, td_target
 from tests.learner.test_ddpg import random_batch
@@ -35,8 +36,8 @@ def assert_same_networks(a: DDPGAgent, b: DDPGAgent) -> None:
 @pytest.mark.parametrize(
     "terms",
     [{}, {"bc_weight": 0.4}, {"actor_preact_weight": 0.01}, {"crash_bootstrap_penalty": -1.0},
-     {"n_step": 3}],
-    ids=["", "bc", "preact", "crash", "n_step"],
+     {"n_step": 3}, {"critic_huber_delta": 0.5}],
+    ids=["", "bc", "preact", "crash", "n_step", "huber"],
 )  # fmt: skip
 def test_fast_path_equals_autograd_for_every_preset(preset, terms):
     """Three steps (an actor step, a critic-only step under policy_delay 2, an actor step):
@@ -207,3 +208,22 @@ def test_a_normalised_critic_takes_the_autograd_path_and_learns():
         torch.testing.assert_close(
             copy.critic(batch.obs, batch.actions), agent.critic(batch.obs, batch.actions)
         )
+
+
+def test_the_huber_critic_loss_caps_each_rows_error_and_keeps_the_square_below_it():
+    """Its gradient is the squared error's below delta and ``2 delta`` in size above, which is
+    what the fast path's clipped error computes; 0 keeps the squared error."""
+    target = torch.tensor([-300.0, -0.5, 0.0, 0.2, 40.0])
+    q = torch.zeros(5, requires_grad=True)
+    huber = LearnerConfig(critic_huber_delta=1.0)
+    (grad,) = torch.autograd.grad(updates.critic_row_loss(target, q, huber).sum(), q)
+    assert grad.tolist() == pytest.approx([2.0, 1.0, 0.0, -0.4, -2.0])
+    assert (-2.0 * updates.critic_row_error(target - q.detach(), huber)).tolist() == (
+        pytest.approx(grad.tolist())
+    )
+    plain = LearnerConfig()
+    assert updates.critic_row_loss(target, q, plain).tolist() == pytest.approx(
+        target.square().tolist()
+    )
+    with pytest.raises(LearnerConfigError, match="critic_huber_delta"):
+        LearnerConfig(critic_huber_delta=-1.0)
