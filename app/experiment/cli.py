@@ -193,6 +193,7 @@ def run(args: argparse.Namespace) -> int:
         baseline_text=f"the runs of `{config.baseline_from}`, its pool's run ids"
         if config.baseline_from
         else None,
+        targets_world=config.world,
     )
     out = args.out / f"{config.name}.md"
     out.write_text(text)

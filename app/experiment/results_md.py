@@ -208,10 +208,13 @@ def render(
     demo_text: str = "scripted steps recorded through the game websocket (the stand-in for "
     "the paper's human players; labelled `scripted`)",
     baseline_text: str | None = None,
+    targets_world: str | None = None,
 ) -> str:
     """``variants`` maps an ablation's name to what it changes (shown under the definitions);
     ``baseline_text`` says where the methods without demonstrations come from when they were
-    not trained in this experiment's pool (``--baseline-from``)."""
+    not trained in this experiment's pool (``--baseline-from``); ``targets_world`` is the
+    world whose served-actor targets apply when ``world`` is a page name (a crowd page's is
+    the world's plus its mix and dose)."""
     methods = summary.methods
     seeds = sorted({r.seed for r in runs})
     missions = max((e["missions"] for r in runs for e in r.evals), default=0)
@@ -343,7 +346,7 @@ def render(
             for m in methods
         ],
     )
-    lines += _across_seeds(world, summary, methods)
+    lines += _across_seeds(targets_world or world, summary, methods)
     lines += [
         "",
         "## Per seed",

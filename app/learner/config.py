@@ -63,15 +63,20 @@ class LearnerConfig:
     on its own rows of 1,600-4,200 against 94-205 without n-step, and a mean Q of -57 against
     -11. Its own early steps are exploration (noise, a young actor), so their sums are the
     off-policy and high-variance ones, while a demonstration's sum is what the demonstrator's
-    policy earned, the value DDPGfD's n-step loss is there to propagate."""
+    policy earned, the value DDPGfD's n-step loss is there to propagate. Measured (session 11,
+    docs/results/README.md): cluttered 91/0, 97/0, 97/0, 84/16 arrivals/collisions in 100
+    against 89/2, 83/2, 98/1, 95/3 with all rows summed (4 seeds, not distinguishable); its
+    own-row loss was 59-315 against 314-4,331. Corridor seed 0: 19/27 against 88/2, so the
+    corridor's gain from n-step needs the own rows summed."""
     critic_huber_delta: float = 0.0
     """Above this TD error the critic's loss grows linearly rather than squared (Huber, as
     DQN clips its error), scaled so that below it the gradient is the squared error's: each
-    row's error counts at most ``delta``. Why: the seeds that never learned to drive had a
-    critic loss on their own rows of 1,600-7,100 (n-step sums of -100 proximity penalties and
-    a -200 crash) against 50-300 on the seeds that did; a few rows' errors of hundreds then
-    set the critic's step. The dashboard's ``critic_loss`` stays the squared error. 0 is the
-    paper's squared error."""
+    row's error counts at most ``delta``. Why: with ``n_step=5`` the critic's loss on own rows
+    ran at 1,600-7,100 in the first 10,000 steps (sums of -100 proximity penalties and a -200
+    crash) against 50-300 without it, so a few rows' errors of hundreds set the critic's step.
+    The dashboard's ``critic_loss`` stays the squared error. 0 is the paper's squared error.
+    Measured at 20 with ``n_step=5`` (session 11, corridor, 2 seeds, docs/results/README.md):
+    86/14 and 87/10 arrivals/collisions in 100 against 88/2 and 9/10 without it: not a fix."""
     reward_scale: float = 1.0
     """Factor on every reward in the TD target, for the reward-scale ablation. The pool keeps
     the unscaled rewards and the reported step rewards are unscaled; Q values (and the mean Q
@@ -165,8 +170,11 @@ class LearnerConfig:
     collided (5 and 24 in 100), where 0 gave three collision-free ones; with 30% griefers,
     0.5 kept 1,131 of 3,877 steps and one served actor never arrived (0 and 5 collisions in
     100), where 0 arrived 86-99 times; the threshold drops the crashes and slow drives the
-    critic learns caution from. Excluded demonstrations (moderation) are never sampled,
-    whatever this says."""
+    critic learns caution from. With a recording of 1,000 expert keyboard steps half of which
+    was one 500-step timeout beside a wall (score 0; session 11, corridor, ``n_step=5``),
+    0.05 gave 93/0, 58/3 and 26/6 against 88/2, 9/10 and 2/5 without it (3 seeds, not
+    distinguishable; the demonstrations' share of the batches halved too). Excluded
+    demonstrations (moderation) are never sampled, whatever this says."""
     demo_quality_bonus: bool = False
     """Scale each demonstration's priority bonus ``per_eps_demo`` by its episode's quality
     score, so a weak drive is replayed about as often as the agent's own steps and a clean
