@@ -173,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
     machine = machine_summary()  # before the figures change tracked files (a "-dirty" commit)
     figures = write_figures(config.name, summary, records, args.out)
     text = render(
-        world=config.name,
+        world=config.world,
+        title=config.name,
         mode=args.mode
         if (config.seeds, config.steps, config.eval_every) == MODES[args.mode]
         and not args.overrides
@@ -193,7 +194,6 @@ def run(args: argparse.Namespace) -> int:
         baseline_text=f"the runs of `{config.baseline_from}`, its pool's run ids"
         if config.baseline_from
         else None,
-        targets_world=config.world,
     )
     out = args.out / f"{config.name}.md"
     out.write_text(text)

@@ -241,9 +241,9 @@ def _seed_figures(run: RunRecord, grid: np.ndarray, threshold: float | None, con
     }
 
 
-def series_mean(series: list[tuple[int, float]], up_to: int) -> float:
-    """The mean of a metric's rows up to step ``up_to`` (NaN without rows there)."""
-    values = [v for step, v in series if step <= up_to]
+def series_mean(series: list[tuple[int, float]], up_to: int | None) -> float:
+    """The mean of a metric's rows up to step ``up_to`` (all with None; NaN without rows)."""
+    values = [v for step, v in series if up_to is None or step <= up_to]
     return float(np.mean(values)) if values else math.nan
 
 
@@ -350,5 +350,5 @@ def _spread(by_method: dict[str, list[RunRecord]], grid, threshold, config) -> d
 
 def mean_share(runs: list[RunRecord], up_to: int | None) -> float | None:
     """The mean of the runs' demonstration-share rows (up to step ``up_to``)."""
-    values = [v for r in runs for step, v in r.demo_fraction if up_to is None or step <= up_to]
-    return float(np.mean(values)) if values else None
+    share = series_mean([p for r in runs for p in r.demo_fraction], up_to)
+    return None if math.isnan(share) else share

@@ -208,18 +208,17 @@ def render(
     demo_text: str = "scripted steps recorded through the game websocket (the stand-in for "
     "the paper's human players; labelled `scripted`)",
     baseline_text: str | None = None,
-    targets_world: str | None = None,
+    title: str | None = None,
 ) -> str:
     """``variants`` maps an ablation's name to what it changes (shown under the definitions);
     ``baseline_text`` says where the methods without demonstrations come from when they were
-    not trained in this experiment's pool (``--baseline-from``); ``targets_world`` is the
-    world whose served-actor targets apply when ``world`` is a page name (a crowd page's is
-    the world's plus its mix and dose)."""
+    not trained in this experiment's pool (``--baseline-from``); ``title`` is the page's name
+    where it is more than the world's (a crowd page adds its mix and dose)."""
     methods = summary.methods
     seeds = sorted({r.seed for r in runs})
     missions = max((e["missions"] for r in runs for e in r.evals), default=0)
     lines = [
-        f"# Results: {world}",
+        f"# Results: {title or world}",
         "",
         f"Mode: **{mode}**. Command: `{command}`  ",
         f"Machine: {machine}  ",
@@ -346,7 +345,7 @@ def render(
             for m in methods
         ],
     )
-    lines += _across_seeds(targets_world or world, summary, methods)
+    lines += _across_seeds(world, summary, methods)
     lines += [
         "",
         "## Per seed",
@@ -358,14 +357,13 @@ def render(
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for m in methods:
-        early = summary.seed_figures[m]
-        for i, (run, first, last) in enumerate(
-            zip(
-                sorted((r for r in runs if r.method == m), key=lambda r: r.seed),
-                free[m],
-                summary.final_eval[m],
-                strict=True,
-            )
+        for run, first, last, early_loss, early_q in zip(
+            sorted((r for r in runs if r.method == m), key=lambda r: r.seed),
+            free[m],
+            summary.final_eval[m],
+            summary.seed_figures[m]["early_critic_loss_agent"],
+            summary.seed_figures[m]["early_q"],
+            strict=True,
         ):
             tail = "n/a"
             if last is not None:
@@ -377,8 +375,7 @@ def render(
             lines.append(
                 f"| {m} | {run.seed} | {run.run_id} | {_fmt(first and first['step'])} | "
                 f"{_fmt(first and first['wall_s'], 0, ' s')} | {tail} | {_served(run)} "
-                f"| {_final(run)} | {_fmt(early['early_critic_loss_agent'][i], 0)}, "
-                f"{_fmt(early['early_q'][i], 1)} |"
+                f"| {_final(run)} | {_fmt(early_loss, 0)}, {_fmt(early_q, 1)} |"
             )
     lines += _selection_rounds(runs)
     lines += ["", "## Figures", ""]

@@ -304,9 +304,9 @@ def test_across_seeds_medians_intervals_and_served_targets(tmp_path):
     assert "not distinguishable" not in reach_row
     assert "| td3fd | 5 of 5 | yes |" in text and "| ddpg | 0 of 5 | no |" in text
     crowd_page = render(
-        world="cluttered-crowd-expert1-1000steps", mode="quick", command="c", machine="m",
-        measured="now", demos=1000, summary=s, runs=served_runs(True), figures=[],
-        report=ReportConfig(), targets_world="cluttered",
+        world="cluttered", mode="quick", command="c", machine="m", measured="now", demos=1000,
+        summary=s, runs=served_runs(True), figures=[], report=ReportConfig(),
+        title="cluttered-crowd-expert1-1000steps",
     )  # fmt: skip
     assert "| td3fd | 5 of 5 | yes |" in crowd_page  # a crowd page names its world's targets
     assert "| 5,000: 20 / 0 / 0 | 97/100, 1 / 99/100, 0 |" in text
