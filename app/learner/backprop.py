@@ -74,7 +74,9 @@ def _product(
     if low:
         a, b = a.bfloat16(), b.bfloat16()
         bias = None if bias is None else bias.bfloat16()
-    y = a @ b if bias is None else torch.addmm(bias, a, b)
+    y = a @ b
+    if bias is not None:  # after the product: addmm would first copy the bias into every row
+        y += bias
     y = y.relu_() if relu else y
     return y.float() if low else y
 
@@ -128,7 +130,7 @@ def critic_head(
     critic: Critic, obs: torch.Tensor, h1: torch.Tensor, trunk: torch.Tensor, action: torch.Tensor
 ) -> CriticPass:
     """The layers from the action's join up, for a ``trunk`` computed once per batch."""
-    h2 = torch.addmm(trunk, action, critic.merge_action.weight.t()).relu_()
+    h2 = (action @ critic.merge_action.weight.t()).add_(trunk).relu_()
     h3 = dense(h2, critic.third, relu=True)
     q = torch.addmv(critic.q_out.bias, h3, critic.q_out.weight[0])
     return CriticPass(obs, action, h1, trunk, h2, h3, q)
