@@ -401,6 +401,19 @@ class Preset:
 TD3_SWITCHES = {"twin_critics": True, "target_noise": 0.2, "policy_delay": 2}
 """TD3's authors' defaults (REFERENCE.md section 5); ``target_noise_clip`` keeps its 0.5."""
 
+CROWD_SWITCHES = {
+    "warmup_self_play_steps": 1000,
+    "actor_preact_weight": 0.0005,
+    "n_step": 5,
+    "demo_quality_min": 0.05,
+}
+"""What ``td3fd-crowd`` adds to ``td3fd``, each for a failure measured with keyboard players'
+demonstrations (docs/results/README.md): the warm-up for the early collapse on
+demonstrations alone (session 6); the pre-activation pull for an actor whose outputs sit at
+the keyboard's bounds, where ``ddpgfd`` stands still (session 12); 5-step returns for the
+corridor (sessions 10-11); the minimum quality for an episode stuck beside a wall (session
+11). Its experiment name in docs/results/ is ``td3fd-warm-preact-n5q``."""
+
 PRESETS: dict[str, Preset] = {
     "ddpg": Preset(
         "ddpg",
@@ -422,6 +435,12 @@ PRESETS: dict[str, Preset] = {
         "td3fd",
         "TD3 with the paper's demonstrations and prioritized replay exactly as ddpgfd",
         dict(TD3_SWITCHES),
+    ),
+    "td3fd-crowd": Preset(
+        "td3fd-crowd",
+        "td3fd for keyboard players: 1,000 own steps before the first update, a pull that keeps "
+        "the actor off its bounds, 5-step returns, and no episode that scored 0 or less a step",
+        {**TD3_SWITCHES, **CROWD_SWITCHES},
     ),
 }
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 import pytest
 
 from app.learner.config import (
+    CROWD_SWITCHES,
     PRESETS,
     LearnerConfig,
     LearnerConfigError,
@@ -29,7 +30,7 @@ def test_presets_differ_only_in_configuration():
     diff = {k for k, v in ddpg.to_dict().items() if ddpgfd.to_dict()[k] != v}
     assert diff == {"per_alpha", "use_demos"}
     assert ddpg.per_alpha == 0.0 and not ddpg.use_demos
-    assert set(PRESETS) == {"ddpg", "ddpgfd", "td3", "td3fd"}
+    assert set(PRESETS) == {"ddpg", "ddpgfd", "td3", "td3fd", "td3fd-crowd"}
     assert preset_config("ddpgfd", hidden=32).hidden == 32
 
 
@@ -41,6 +42,18 @@ def test_td3_presets_are_ddpg_and_ddpgfd_with_the_three_switches_on():
         assert {k for k in a if a[k] != b[k]} == switches
         assert (a["twin_critics"], a["target_noise"], a["policy_delay"]) == (False, 0.0, 1)
         assert (b["twin_critics"], b["target_noise"], b["policy_delay"]) == (True, 0.2, 2)
+
+
+def test_the_crowd_preset_is_td3fd_with_its_four_switches_as_the_experiments_ran_it():
+    """docs/results/ measured it as ``--variant td3fd-warm-preact-n5q=td3fd,...``: the preset
+    must be that configuration, or its figures do not describe it."""
+    crowd, td3fd = preset_config("td3fd-crowd").to_dict(), preset_config("td3fd").to_dict()
+    assert {k: crowd[k] for k in crowd if crowd[k] != td3fd[k]} == CROWD_SWITCHES
+    experiment = (
+        "warmup_self_play_steps=1000,actor_preact_weight=0.0005,n_step=5,demo_quality_min=0.05"
+    )
+    overrides = dict(parse_override(kv) for kv in experiment.split(","))
+    assert preset_config("td3fd", **overrides) == preset_config("td3fd-crowd")
 
 
 def test_round_trip_and_validation_name_the_field():

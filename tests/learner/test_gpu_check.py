@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from app.learner.config import PRESETS
+
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "gpu-check"
 
 
@@ -21,7 +23,7 @@ def test_cpu_part_runs_and_cuda_part_is_skipped_clearly():
         capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
-    for preset in ("ddpg", "ddpgfd", "td3", "td3fd"):
+    for preset in PRESETS:
         assert f"| {preset} | " in done.stdout
     if not torch.cuda.is_available():
         assert "no CUDA device: skipping the CUDA part" in done.stdout

@@ -35,13 +35,14 @@ def assert_same_networks(a: DDPGAgent, b: DDPGAgent) -> None:
 @pytest.mark.parametrize("preset", sorted(PRESETS))
 @pytest.mark.parametrize(
     "terms",
-    [{}, {"bc_weight": 0.4}, {"actor_preact_weight": 0.01}, {"crash_bootstrap_penalty": -1.0},
+    [{}, {"bc_weight": 0.4}, {"actor_preact_weight": 0.01}, {"crash_bootstrap_penalty": -1.0, "n_step": 1},
      {"n_step": 3}, {"critic_huber_delta": 0.5}],
     ids=["", "bc", "preact", "crash", "n_step", "huber"],
 )  # fmt: skip
 def test_fast_path_equals_autograd_for_every_preset(preset, terms):
     """Three steps (an actor step, a critic-only step under policy_delay 2, an actor step):
-    same weights, priorities and metrics by both paths, with the same smoothing noise."""
+    same weights, priorities and metrics by both paths, with the same smoothing noise. (The
+    crash case sets one-step rows: the config refuses it with n-step, as td3fd-crowd has.)"""
     config = preset_config(preset, **SMALL, **terms)
     fast, slow = twins(config)
     # seeds 10-12 with n-step rows give a td3 critic weight a gradient of 1e-10, where Adam's

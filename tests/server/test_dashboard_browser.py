@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import pytest
 
+from app.learner.config import PRESETS
 from tests.server.game_server import running_server
 from tests.server.operate_support import (
     chromium_page,
@@ -113,7 +114,7 @@ def test_dashboard_shows_live_overlaid_plots_of_two_runs(tmp_path):
         assert f"step {served['steps']}" in why and "chosen by its run's selection round" in why
         assert "then its final evaluation" in why
         options = page.locator("#preset option").all_inner_texts()
-        assert set(options) == {"ddpg", "ddpgfd", "td3", "td3fd"}
+        assert set(options) == set(PRESETS)
         assert "is preselected" in page.locator("#preset-why").inner_text()
         page.locator("#pool-summary", has_text="transitions").wait_for(timeout=PAGE_TIMEOUT_MS)
         screenshot(page, "dashboard.png")
