@@ -445,11 +445,14 @@ PRESETS: dict[str, Preset] = {
 }
 
 
-DEFAULT_PRESET = "ddpgfd"
+DEFAULT_PRESET = "td3fd-crowd"
 """The dashboard's preselected preset: the best by the measurements of docs/results/."""
 DEFAULT_PRESET_REASON = (
-    "the paper's method; in docs/results/ (cluttered, quick mode, 3-5 seeds) no preset, "
-    "td3fd included, was distinguishable from another by its 95% intervals"
+    "it is built for keyboard players' demonstrations, the input this service learns from: with "
+    "1,000 expert keyboard steps (docs/results/README.md, session 12, 5 seeds a world, quick "
+    "mode) its served actor drove in every seed of both worlds, where ddpgfd's arrived in 0-3 "
+    "of 100 missions in 4 of 5 cluttered and 3 of 5 corridor seeds (its outputs sat at their "
+    "bounds in 6 of those 7); against ddpg the 95% intervals overlap"
 )
 
 
