@@ -1,0 +1,37 @@
+"""scripts/run-metrics on a real SQLite pool and a real finished run: the window means of its
+metrics and a drive of its last checkpoint (the figures of docs/results/README.md, session 12)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from app.storage.pool import Pool
+from tests.learner.helpers import tiny_config
+from tests.learner.test_trainer import make_trainer
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "run-metrics"
+
+
+def test_window_means_and_a_drive_of_the_last_checkpoint(tmp_path):
+    pool = Pool.from_url(f"sqlite:///{tmp_path / 'navcoach.db'}")
+    pool.upgrade()
+    run_id = pool.create_run("cluttered", "ddpg", {})
+    config = tiny_config("ddpg", checkpoint_every=40, eval_every=0, final_eval_missions=0)
+    make_trainer(pool, run_id, "ddpg", config, 80, 0, tmp_path / "ckpt").run()
+    pool.close()
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), str(tmp_path), str(run_id), "--names",
+         "q_mean,no_such_metric", "--drive", "cluttered"],
+        capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    q = next(line for line in lines if line.startswith("q_mean"))
+    assert q.split()[1] != "-"  # the first window holds the run's rows
+    assert (
+        next(line for line in lines if line.startswith("no_such_metric")).split()[1:] == ["-"] * 10
+    )
+    drive = next(line for line in lines if line.startswith("step 80:"))
+    assert "v mean" in drive and "mean |w|" in drive
