@@ -1,0 +1,48 @@
+"""scripts/timeouts on a real SQLite pool and a real finished run: each evaluation mission of
+the served checkpoint with its speed figures, and the plot of their paths."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from app.storage.pool import Pool
+from tests.learner.helpers import tiny_config
+from tests.learner.test_trainer import make_trainer
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "timeouts"
+
+
+def run_script(*args) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *map(str, args)],
+        capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+
+
+def test_missions_of_the_served_checkpoint_and_their_plot(tmp_path):
+    pool = Pool.from_url(f"sqlite:///{tmp_path / 'navcoach.db'}")
+    pool.upgrade()
+    run_id = pool.create_run("corridor", "ddpg", {})
+    config = tiny_config("ddpg", checkpoint_every=40, eval_every=0, final_eval_missions=0)
+    make_trainer(pool, run_id, "ddpg", config, 80, 0, tmp_path / "ckpt").run()
+    pool.close()
+    figure = tmp_path / "paths.png"
+    done = run_script(tmp_path, run_id, "--missions", 2, "--plot", figure)
+    assert done.returncode == 0, done.stderr
+    rows = [line.split() for line in done.stdout.splitlines() if line[:1].isdigit()]
+    assert [row[0] for row in rows] == ["1000000", "1000001"]
+    assert all(row[1] in ("arrived", "timeout", "collided") for row in rows)
+    assert all(0.0 <= float(row[5]) <= 1.0 for row in rows)  # mean commanded speed
+    assert figure.stat().st_size > 10_000
+
+
+def test_a_run_without_checkpoints_is_a_clear_error(tmp_path):
+    pool = Pool.from_url(f"sqlite:///{tmp_path / 'navcoach.db'}")
+    pool.upgrade()
+    run_id = pool.create_run("corridor", "ddpg", {})
+    pool.close()
+    done = run_script(tmp_path, run_id)
+    assert done.returncode == 1
+    assert f"run {run_id} has no checkpoint" in done.stderr
