@@ -34,7 +34,9 @@ class LearnerConfig:
     critic_lr: float = 1e-4
     """Adam learning rate of the critic (paper: 1e-4)."""
     gamma: float = 0.90
-    """Discount factor (released code: 0.90)."""
+    """Discount factor (released code: 0.90). Its horizon is about 1 / (1 - gamma) steps: 10
+    at 0.9, 0.26 m of driving, too short to see that turning toward a goal beside or behind
+    the robot pays (docs/results/README.md, session 13); ``td3fd-crowd`` uses 0.98."""
     crash_bootstrap_penalty: float = 0.0
     """Bootstrap a collision as if the crashed robot went on paying this penalty every step:
     a collision's TD target gains ``gamma * p / (1 - gamma)`` (a terminal step with a
@@ -173,8 +175,10 @@ class LearnerConfig:
     critic learns caution from. With a recording of 1,000 expert keyboard steps half of which
     was one 500-step timeout beside a wall (score 0; session 11, corridor, ``n_step=5``),
     0.05 gave 93/0, 58/3 and 26/6 against 88/2, 9/10 and 2/5 without it (3 seeds, not
-    distinguishable; the demonstrations' share of the batches halved too). Excluded
-    demonstrations (moderation) are never sampled, whatever this says."""
+    distinguishable; the demonstrations' share of the batches halved too). ``td3fd-crowd``
+    uses 0.1, above the creeping drives of the default mix's novices (0.06-0.07, session 13)
+    and below every expert keyboard episode of sessions 12-13 that 0.05 kept (0.11 and up).
+    Excluded demonstrations (moderation) are never sampled, whatever this says."""
     demo_quality_bonus: bool = False
     """Scale each demonstration's priority bonus ``per_eps_demo`` by its episode's quality
     score, so a weak drive is replayed about as often as the agent's own steps and a clean
@@ -405,14 +409,20 @@ CROWD_SWITCHES = {
     "warmup_self_play_steps": 1000,
     "actor_preact_weight": 0.0005,
     "n_step": 5,
-    "demo_quality_min": 0.05,
+    "demo_quality_min": 0.1,
+    "gamma": 0.98,
 }
 """What ``td3fd-crowd`` adds to ``td3fd``, each for a failure measured with keyboard players'
 demonstrations (docs/results/README.md): the warm-up for the early collapse on
 demonstrations alone (session 6); the pre-activation pull for an actor whose outputs sit at
 the keyboard's bounds, where ``ddpgfd`` stands still (session 12); 5-step returns for the
 corridor (sessions 10-11); the minimum quality for an episode stuck beside a wall (session
-11). Its experiment name in docs/results/ is ``td3fd-warm-preact-n5q``."""
+11), raised from 0.05 to 0.1 for the novices' creeping drives of the default crowd mix
+(scores 0.06-0.07, session 13); gamma 0.98 for the timeouts (session 13: at gamma 0.9, a
+horizon of about 10 steps, the robot drove past goals and away from ones behind it). Session
+12 measured it without the last two (its pages' ``td3fd-warm-preact-n5q``); session 13's
+pages call this one ``td3fd-crowd-g98q10`` (``td3fd-crowd-g98`` in the corridor, whose
+demonstrations all score above 0.1, so the two thresholds keep the same episodes)."""
 
 PRESETS: dict[str, Preset] = {
     "ddpg": Preset(
@@ -439,7 +449,8 @@ PRESETS: dict[str, Preset] = {
     "td3fd-crowd": Preset(
         "td3fd-crowd",
         "td3fd for keyboard players: 1,000 own steps before the first update, a pull that keeps "
-        "the actor off its bounds, 5-step returns, and no episode that scored 0 or less a step",
+        "the actor off its bounds, 5-step returns, gamma 0.98, and no demonstration episode "
+        "scoring below 0.1 (crashes, idling, creeping)",
         {**TD3_SWITCHES, **CROWD_SWITCHES},
     ),
 }
@@ -448,11 +459,13 @@ PRESETS: dict[str, Preset] = {
 DEFAULT_PRESET = "td3fd-crowd"
 """The dashboard's preselected preset: the best by the measurements of docs/results/."""
 DEFAULT_PRESET_REASON = (
-    "it is built for keyboard players' demonstrations, the input this service learns from: with "
-    "1,000 expert keyboard steps (docs/results/README.md, session 12, 5 seeds a world, quick "
-    "mode) its served actor drove in every seed of both worlds, where ddpgfd's arrived in 0-3 "
-    "of 100 missions in 4 of 5 cluttered and 3 of 5 corridor seeds (its outputs sat at their "
-    "bounds in 6 of those 7); against ddpg the 95% intervals overlap"
+    "it is built for keyboard players' demonstrations, the input this service learns from: "
+    "with 1,000 expert keyboard steps (docs/results/README.md, session 12, 5 seeds a world, "
+    "quick mode) it drove in every seed of both worlds, where ddpgfd's served actor arrived in "
+    "0-3 of 100 missions in 7 of 10 seeds; session 13 added gamma 0.98 and a quality minimum "
+    "of 0.1, which beat session 12's version of it in the corridor (expert players) and with "
+    "the default crowd mix (cluttered) on most paired seeds; against ddpg the 95% intervals "
+    "overlap"
 )
 
 
