@@ -68,3 +68,18 @@ def store_scripted_episode(
     pool.append_steps(episode, *(np.asarray(c) for c in zip(*steps, strict=True)))
     pool.end_episode(episode, info["outcome"])
     return len(steps)
+
+
+def finished_ddpg_run(data_dir, world: str, steps: int = 80) -> int:
+    """A real ddpg run of ``steps`` steps in a SQLite pool under ``data_dir`` (checkpoints
+    every 40, no evaluation): what the scripts that read a finished run are tested on."""
+    from app.storage.pool import Pool
+    from tests.learner.test_trainer import make_trainer
+
+    pool = Pool.from_url(f"sqlite:///{data_dir / 'navcoach.db'}")
+    pool.upgrade()
+    run_id = pool.create_run(world, "ddpg", {})
+    config = tiny_config("ddpg", checkpoint_every=40, eval_every=0, final_eval_missions=0)
+    make_trainer(pool, run_id, "ddpg", config, steps, 0, data_dir / "ckpt").run()
+    pool.close()
+    return run_id

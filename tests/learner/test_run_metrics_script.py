@@ -7,20 +7,13 @@ import subprocess
 import sys
 from pathlib import Path
 
-from app.storage.pool import Pool
-from tests.learner.helpers import tiny_config
-from tests.learner.test_trainer import make_trainer
+from tests.learner.helpers import finished_ddpg_run
 
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "run-metrics"
 
 
 def test_window_means_and_a_drive_of_the_last_checkpoint(tmp_path):
-    pool = Pool.from_url(f"sqlite:///{tmp_path / 'navcoach.db'}")
-    pool.upgrade()
-    run_id = pool.create_run("cluttered", "ddpg", {})
-    config = tiny_config("ddpg", checkpoint_every=40, eval_every=0, final_eval_missions=0)
-    make_trainer(pool, run_id, "ddpg", config, 80, 0, tmp_path / "ckpt").run()
-    pool.close()
+    run_id = finished_ddpg_run(tmp_path, "cluttered")
     done = subprocess.run(
         [sys.executable, str(SCRIPT), str(tmp_path), str(run_id), "--names",
          "q_mean,no_such_metric", "--drive", "cluttered"],

@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 
 from app.storage.pool import Pool
-from tests.learner.helpers import tiny_config
-from tests.learner.test_trainer import make_trainer
+from tests.learner.helpers import finished_ddpg_run
 
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "timeouts"
 
@@ -22,12 +21,7 @@ def run_script(*args) -> subprocess.CompletedProcess:
 
 
 def test_missions_of_the_served_checkpoint_and_their_plot(tmp_path):
-    pool = Pool.from_url(f"sqlite:///{tmp_path / 'navcoach.db'}")
-    pool.upgrade()
-    run_id = pool.create_run("corridor", "ddpg", {})
-    config = tiny_config("ddpg", checkpoint_every=40, eval_every=0, final_eval_missions=0)
-    make_trainer(pool, run_id, "ddpg", config, 80, 0, tmp_path / "ckpt").run()
-    pool.close()
+    run_id = finished_ddpg_run(tmp_path, "corridor")
     figure = tmp_path / "paths.png"
     done = run_script(tmp_path, run_id, "--missions", 2, "--plot", figure)
     assert done.returncode == 0, done.stderr
