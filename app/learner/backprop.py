@@ -111,6 +111,7 @@ class CriticPass(NamedTuple):
     """What the critic's backward pass needs from its forward pass."""
 
     obs: torch.Tensor
+    """The observation as the critic takes it (after ``critic.input``)."""
     action: torch.Tensor
     h1: torch.Tensor
     trunk: torch.Tensor
@@ -121,6 +122,7 @@ class CriticPass(NamedTuple):
 
 
 def critic_forward(critic: Critic, obs: torch.Tensor, action: torch.Tensor) -> CriticPass:
+    obs = critic.input(obs)
     h1 = dense(obs, critic.state_in, relu=True)
     trunk = dense(h1, critic.merge_state, relu=False)
     return critic_head(critic, obs, h1, trunk, action)
@@ -129,7 +131,8 @@ def critic_forward(critic: Critic, obs: torch.Tensor, action: torch.Tensor) -> C
 def critic_head(
     critic: Critic, obs: torch.Tensor, h1: torch.Tensor, trunk: torch.Tensor, action: torch.Tensor
 ) -> CriticPass:
-    """The layers from the action's join up, for a ``trunk`` computed once per batch."""
+    """The layers from the action's join up, for a ``trunk`` computed once per batch (``obs``
+    as the critic takes it, from a :class:`CriticPass`)."""
     h2 = (action @ critic.merge_action.weight.t()).add_(trunk).relu_()
     h3 = dense(h2, critic.third, relu=True)
     q = torch.addmv(critic.q_out.bias, h3, critic.q_out.weight[0])
@@ -170,7 +173,8 @@ def _linears(actor: Actor) -> list[nn.Linear]:
 
 class ActorPass(NamedTuple):
     inputs: list[torch.Tensor]
-    """Each dense layer's input: the observation, then the hidden layers' ReLU outputs."""
+    """Each dense layer's input: the observation (after ``actor.input``), then the hidden
+    layers' ReLU outputs."""
     z: torch.Tensor
     """The output layer's result before the heads (the pre-activation)."""
     action: torch.Tensor
@@ -178,7 +182,7 @@ class ActorPass(NamedTuple):
 
 def actor_forward(actor: Actor, obs: torch.Tensor) -> ActorPass:
     *hidden, out = _linears(actor)
-    inputs = [obs]
+    inputs = [actor.input(obs)]
     for layer in hidden:
         inputs.append(dense(inputs[-1], layer, relu=True))
     z = dense(inputs[-1], out, relu=False)

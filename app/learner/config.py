@@ -22,6 +22,7 @@ class LearnerConfigError(ValueError):
 NOISE_KINDS = ("gaussian", "ou")
 PRECISIONS = ("float32", "bfloat16")
 DEVICES = ("auto", "cpu", "cuda")
+HEADING_INPUTS = ("angle", "sincos")
 
 
 @dataclass(frozen=True)
@@ -111,6 +112,15 @@ class LearnerConfig:
     far Q can grow away from the data (Ball et al. 2023, RLPD, which mixes offline and online
     data as DDPGfD does). The update then takes the autograd path (``fast_path`` does not
     cover it). Off is the paper's critic."""
+    heading_input: str = "angle"
+    """How the networks see the goal's heading (observation entry 25, the angle / pi):
+    'angle' takes it as it is; 'sincos' replaces it with sin and cos of the angle (29 inputs,
+    computed inside the networks, so the stored observation layout, the pool and every saved
+    model stay as they are). Why: the angle jumps from +1 to -1 as the goal passes behind
+    the robot, so two states a degree apart are as far apart as the network's inputs get, and
+    a goal behind the robot is learnt twice, once per sign; sin and cos are continuous there
+    (session 13's corridor timeouts include starts facing away from the goal that drove up
+    the dead-end branch). 'angle' is the paper's input."""
     device: str = "auto"
     """Torch device of the networks and the update: 'cpu', 'cuda', or 'auto' (CUDA where this
     machine has it, else the CPU). 'cuda' on a machine without CUDA is refused at start."""
@@ -346,19 +356,17 @@ class LearnerConfig:
                 f"learner config field 'per_eps' must be > 0 so every transition can be "
                 f"sampled, got {self.per_eps!r}"
             )
-        if self.noise not in NOISE_KINDS:
-            raise LearnerConfigError(
-                f"learner config field 'noise' must be one of {NOISE_KINDS}, got {self.noise!r}"
-            )
-        if self.update_precision not in PRECISIONS:
-            raise LearnerConfigError(
-                f"learner config field 'update_precision' must be one of {PRECISIONS}, "
-                f"got {self.update_precision!r}"
-            )
-        if self.device not in DEVICES:
-            raise LearnerConfigError(
-                f"learner config field 'device' must be one of {DEVICES}, got {self.device!r}"
-            )
+        for name, choices in (
+            ("noise", NOISE_KINDS),
+            ("update_precision", PRECISIONS),
+            ("heading_input", HEADING_INPUTS),
+            ("device", DEVICES),
+        ):
+            if getattr(self, name) not in choices:
+                raise LearnerConfigError(
+                    f"learner config field {name!r} must be one of {choices}, "
+                    f"got {getattr(self, name)!r}"
+                )
         if self.batch_size > self.buffer_size:
             raise LearnerConfigError(
                 f"learner config field 'batch_size' ({self.batch_size}) exceeds "

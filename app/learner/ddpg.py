@@ -51,9 +51,13 @@ class DDPGAgent:
                 stacklevel=2,
             )
         torch.manual_seed(seed)
-        self.actor = Actor(config.hidden).to(self.device)
+        self.actor = Actor(config.hidden, heading_input=config.heading_input).to(self.device)
         self.critics = [
-            Critic(config.hidden, layer_norm=config.critic_layer_norm).to(self.device)
+            Critic(
+                config.hidden,
+                layer_norm=config.critic_layer_norm,
+                heading_input=config.heading_input,
+            ).to(self.device)
             for _ in range(2 if config.twin_critics else 1)
         ]
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)

@@ -7,23 +7,49 @@ buffers so that they travel with the weights into checkpoints and exports.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
-from app.game.layout import ACT_DIM, ACTION_HIGH, ACTION_LOW, OBS_DIM
+from app.game.layout import ACT_DIM, ACTION_HIGH, ACTION_LOW, GOAL_HEADING, OBS_DIM
+from app.learner.config import HEADING_INPUTS
+
+
+class ObservationInput(nn.Module):
+    """The stored observation as the networks take it (``LearnerConfig.heading_input``):
+    as it is, or with the goal's heading angle replaced by its sine and cosine. It is part
+    of each network, so checkpoints, exports and "watch the AI" feed it the stored layout."""
+
+    def __init__(self, heading: str = "angle"):
+        super().__init__()
+        if heading not in HEADING_INPUTS:
+            raise ValueError(f"heading input must be one of {HEADING_INPUTS}, got {heading!r}")
+        self.heading = heading
+        self.dim = OBS_DIM + (heading == "sincos")
+        self.at = GOAL_HEADING  # an attribute, which TorchScript (the export) can read
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if self.heading == "angle":
+            return obs
+        i = self.at
+        angle = obs[..., i : i + 1] * math.pi
+        before, after = obs[..., :i], obs[..., i + 1 :]
+        return torch.cat([before, torch.sin(angle), torch.cos(angle), after], dim=-1)
 
 
 class Actor(nn.Module):
-    """obs -> 3 x Dense(hidden, ReLU) -> [sigmoid(v), tanh(w)]."""
+    """obs -> input -> 3 x Dense(hidden, ReLU) -> [sigmoid(v), tanh(w)]."""
 
-    def __init__(self, hidden: int = 500, obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM):
+    def __init__(self, hidden: int = 500, act_dim: int = ACT_DIM, heading_input: str = "angle"):
         super().__init__()
         if act_dim != 2:
             raise ValueError(
                 f"the actor's heads are [sigmoid v, tanh w]; act_dim must be 2, got {act_dim}"
             )
+        self.input = ObservationInput(heading_input)
         self.body = nn.Sequential(
-            nn.Linear(obs_dim, hidden),
+            nn.Linear(self.input.dim, hidden),
             nn.ReLU(inplace=True),
             nn.Linear(hidden, hidden),
             nn.ReLU(inplace=True),
@@ -35,7 +61,11 @@ class Actor(nn.Module):
         self.register_buffer("action_high", torch.tensor(ACTION_HIGH, dtype=torch.float32))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.squash(self.body(obs))
+        return self.squash(self.preact(obs))
+
+    def preact(self, obs: torch.Tensor) -> torch.Tensor:
+        """The body's output before the heads (what ``actor_preact_weight`` pulls on)."""
+        return self.body(self.input(obs))
 
     @staticmethod
     def squash(z: torch.Tensor) -> torch.Tensor:
@@ -59,12 +89,13 @@ class Critic(nn.Module):
     def __init__(
         self,
         hidden: int = 500,
-        obs_dim: int = OBS_DIM,
         act_dim: int = ACT_DIM,
         layer_norm: bool = False,
+        heading_input: str = "angle",
     ):
         super().__init__()
-        self.state_in = nn.Linear(obs_dim, hidden)
+        self.input = ObservationInput(heading_input)
+        self.state_in = nn.Linear(self.input.dim, hidden)
         self.merge_state = nn.Linear(hidden, hidden)
         self.merge_action = nn.Linear(act_dim, hidden, bias=False)
         self.third = nn.Linear(hidden, hidden)
@@ -74,7 +105,7 @@ class Critic(nn.Module):
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         n1, n2, n3 = self.norms
-        h1 = torch.relu_(n1(self.state_in(obs)))
+        h1 = torch.relu_(n1(self.state_in(self.input(obs))))
         h2 = torch.relu_(
             n2(torch.addmm(self.merge_state(h1), action, self.merge_action.weight.t()))
         )

@@ -15,6 +15,7 @@ import torch
 from app.game import SIM_VERSION
 from app.game.config import RobotConfig
 from app.game.layout import OBS_DIM, describe
+from app.learner.config import HEADING_INPUTS
 from app.learner.networks import Actor
 
 ACTOR_FILE = "actor.pt"
@@ -28,6 +29,7 @@ class PolicyError(ValueError):
 def model_card(
     *,
     hidden: int,
+    heading_input: str = "angle",
     world: str,
     steps: int,
     run_id: int | None,
@@ -47,6 +49,7 @@ def model_card(
             "w": "action[1] * w_max",
         },
         "hidden": hidden,
+        "heading_input": heading_input,
         "world": world,
         "steps": steps,
         "run_id": run_id,
@@ -94,7 +97,10 @@ def load_policy(path: str | Path) -> Policy:
             f"{path} was trained for observation layout {card['layout']['version']!r}, "
             f"this code has {describe()['version']!r}"
         )
-    actor = Actor(int(card["hidden"]))
+    heading = card.get("heading_input", "angle")  # files from before the field: the angle
+    if heading not in HEADING_INPUTS:
+        raise PolicyError(f"{path} has an unknown heading input {heading!r}")
+    actor = Actor(int(card["hidden"]), heading_input=heading)
     actor.load_state_dict(data["state_dict"])
     return Policy(actor, card)
 

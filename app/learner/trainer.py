@@ -462,6 +462,7 @@ class Trainer:
             self.pool.add_metrics(self.run_id, self.env_steps, result.metrics())
         card = model_card(
             hidden=self.config.hidden,
+            heading_input=self.config.heading_input,
             world=self.world,
             steps=self.env_steps,
             run_id=self.run_id,

@@ -222,7 +222,7 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
         (grad_a,) = torch.autograd.grad(qs[0].sum(), actions, retain_graph=True)
         pi = q_pi = None
         if actor_step:  # on the critic before its step
-            z = agent.actor.body(batch.obs).float()
+            z = agent.actor.preact(batch.obs).float()
             pi = Actor.squash(z)
             q_pi = agent.critic(batch.obs, pi).float()
             actor_loss = -q_pi.mean()

@@ -77,6 +77,8 @@ def test_round_trip_and_validation_name_the_field():
         LearnerConfig(target_noise=-0.1)
     with pytest.raises(LearnerConfigError, match="'device' must be one of"):
         LearnerConfig(device="tpu")
+    with pytest.raises(LearnerConfigError, match="'heading_input' must be one of"):
+        LearnerConfig(heading_input="degrees")
     with pytest.raises(LearnerConfigError, match="'batch_size' must be int"):
         LearnerConfig(batch_size=2.5)
     with pytest.raises(LearnerConfigError, match="unknown preset"):

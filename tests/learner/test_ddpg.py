@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+from app.game.layout import GOAL_HEADING
 from app.learner.config import LearnerConfig, LearnerConfigError
 from app.learner.ddpg import DDPGAgent
-from app.learner.networks import Actor, Critic
+from app.learner.networks import Actor, Critic, ObservationInput
 from app.learner.replay import Batch, ReplayBuffer
 from app.learner.updates import priorities, soft_update, td_target
 
@@ -39,6 +40,25 @@ def test_actor_outputs_match_the_action_range():
     assert torch.all((a[:, 1] >= -1) & (a[:, 1] <= 1))
     assert actor.action_low.tolist() == [0.0, -1.0] and "action_high" in actor.state_dict()
     assert Critic(32)(torch.rand(5, 28), torch.rand(5, 2)).shape == (5,)
+
+
+def test_the_sincos_heading_input_is_continuous_behind_the_robot_and_the_angle_is_untouched():
+    obs = torch.rand(2, 28)
+    obs[:, GOAL_HEADING] = torch.tensor([0.999, -0.999])  # the goal just left and right of behind
+    assert torch.equal(ObservationInput("angle")(obs), obs)
+    x = ObservationInput("sincos")(obs)
+    assert x.shape == (2, 29)
+    sin, cos = x[:, GOAL_HEADING], x[:, GOAL_HEADING + 1]
+    assert cos.tolist() == pytest.approx([-1.0, -1.0], abs=1e-4)  # both behind: nearly one input
+    assert sin[0] > 0 > sin[1]  # and still which side
+    assert torch.equal(x[:, :GOAL_HEADING], obs[:, :GOAL_HEADING])
+    assert torch.equal(x[:, GOAL_HEADING + 2 :], obs[:, GOAL_HEADING + 1 :])
+    assert Actor(16, heading_input="sincos").body[0].in_features == 29
+    assert Critic(16, heading_input="sincos")(obs, torch.rand(2, 2)).shape == (2,)
+    agent = DDPGAgent(LearnerConfig(hidden=16, heading_input="sincos"), seed=0)
+    assert agent.actor.input.heading == agent.critics[0].input.heading == "sincos"
+    with pytest.raises(ValueError, match="heading input must be one of"):
+        ObservationInput("polar")
 
 
 def test_target_stops_at_terminated_and_bootstraps_through_truncated():

@@ -15,12 +15,14 @@ from app.learner.networks import Actor
 from app.learner.policy import PolicyError, load_policy, model_card, save_actor
 
 
-@pytest.fixture
-def actor_file(tmp_path):
+@pytest.fixture(params=["angle", "sincos"])
+def actor_file(tmp_path, request):
+    """An actor file for each heading input: the sin/cos one must export and load alike."""
     torch.manual_seed(0)
-    actor = Actor(32)
+    actor = Actor(32, heading_input=request.param)
     card = model_card(
         hidden=32,
+        heading_input=request.param,
         world="cluttered",
         steps=1234,
         run_id=7,
@@ -58,6 +60,16 @@ def test_not_an_actor_file_is_refused(tmp_path):
         load_policy(bad)
     with pytest.raises(PolicyError, match="no actor file"):
         load_policy(tmp_path / "missing")
+
+
+def test_a_card_without_heading_input_loads_as_the_angle_and_an_unknown_one_is_refused(tmp_path):
+    card = model_card(hidden=8, world="cluttered", steps=1, run_id=None, preset=None)
+    old = {k: v for k, v in card.items() if k != "heading_input"}  # a file from before it
+    save_actor(tmp_path / "old.pt", Actor(8), old)
+    assert load_policy(tmp_path / "old.pt").actor.input.heading == "angle"
+    save_actor(tmp_path / "bad.pt", Actor(8), {**card, "heading_input": "polar"})
+    with pytest.raises(PolicyError, match="unknown heading input 'polar'"):
+        load_policy(tmp_path / "bad.pt")
 
 
 def test_torchscript_and_onnx_give_the_same_actions(actor_file, tmp_path, capsys):

@@ -36,8 +36,8 @@ def assert_same_networks(a: DDPGAgent, b: DDPGAgent) -> None:
 @pytest.mark.parametrize(
     "terms",
     [{}, {"bc_weight": 0.4}, {"actor_preact_weight": 0.01}, {"crash_bootstrap_penalty": -1.0, "n_step": 1},
-     {"n_step": 3}, {"critic_huber_delta": 0.5}],
-    ids=["", "bc", "preact", "crash", "n_step", "huber"],
+     {"n_step": 3}, {"critic_huber_delta": 0.5}, {"heading_input": "sincos"}],
+    ids=["", "bc", "preact", "crash", "n_step", "huber", "sincos"],
 )  # fmt: skip
 def test_fast_path_equals_autograd_for_every_preset(preset, terms):
     """Three steps (an actor step, a critic-only step under policy_delay 2, an actor step):
@@ -183,7 +183,7 @@ def test_the_preactivation_term_pulls_a_saturated_actor_off_its_bounds(fast_path
             agent.actor.body[-1].bias[0] = 8.0
         for i in range(60):
             agent.update(random_batch(seed=i))
-        return agent.actor.body(random_batch(seed=99).obs)[:, 0].mean().item()
+        return agent.actor.preact(random_batch(seed=99).obs)[:, 0].mean().item()
 
     assert speed_preactivation(0.0) > 7.5
     assert speed_preactivation(1.0) < 4.0
