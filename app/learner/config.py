@@ -120,7 +120,10 @@ class LearnerConfig:
     the robot, so two states a degree apart are as far apart as the network's inputs get, and
     a goal behind the robot is learnt twice, once per sign; sin and cos are continuous there
     (session 13's corridor timeouts include starts facing away from the goal that drove up
-    the dead-end branch). 'angle' is the paper's input."""
+    the dead-end branch). Measured in session 14 (docs/results/README.md, 3 seeds a world):
+    in the corridor its served actors timed out in 0-1 of 20 missions against the angle's
+    2-12 but collided 4-7 times in 100 against 0-3; in the cluttered world it won 1 seed of
+    3; so ``td3fd-crowd`` keeps the angle. 'angle' is the paper's input."""
     device: str = "auto"
     """Torch device of the networks and the update: 'cpu', 'cuda', or 'auto' (CUDA where this
     machine has it, else the CPU). 'cuda' on a machine without CUDA is refused at start."""
