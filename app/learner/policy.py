@@ -15,7 +15,6 @@ import torch
 from app.game import SIM_VERSION
 from app.game.config import RobotConfig
 from app.game.layout import OBS_DIM, describe
-from app.learner.config import HEADING_INPUTS
 from app.learner.networks import Actor
 
 ACTOR_FILE = "actor.pt"
@@ -97,10 +96,11 @@ def load_policy(path: str | Path) -> Policy:
             f"{path} was trained for observation layout {card['layout']['version']!r}, "
             f"this code has {describe()['version']!r}"
         )
-    heading = card.get("heading_input", "angle")  # files from before the field: the angle
-    if heading not in HEADING_INPUTS:
-        raise PolicyError(f"{path} has an unknown heading input {heading!r}")
-    actor = Actor(int(card["hidden"]), heading_input=heading)
+    hidden, heading = int(card["hidden"]), card.get("heading_input", "angle")  # older: angle
+    try:
+        actor = Actor(hidden, heading_input=heading)
+    except ValueError:  # ObservationInput knows the choices
+        raise PolicyError(f"{path} has an unknown heading input {heading!r}") from None
     actor.load_state_dict(data["state_dict"])
     return Policy(actor, card)
 
