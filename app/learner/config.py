@@ -214,6 +214,18 @@ class LearnerConfig:
     speed, copied from a demonstrator at full speed: docs/results/), where the sigmoid is flat
     and the actor can hardly learn to slow down near an obstacle; the term keeps ``z`` where
     the heads still have a slope. 0 is the paper's method, which has none."""
+    actor_smooth_weight: float = 0.0
+    """Weight of a smoothness term ``|pi(s) - pi(s + n)|^2``, ``n ~ N(0, actor_smooth_sigma)``
+    on every observation entry, in the actor's loss, in units of the batch's mean |Q(s, a)|
+    as ``bc_weight`` (the spatial term of CAPS, Mysore et al. 2021). Why: keyboard players'
+    turns are -1, 0 or +1, and actors that learn from them turn full left and full right on
+    alternate steps (session 14, cluttered, 1,000 expert steps: a mean |dw| of 1.65 rad/s a
+    step at a w_max of 1, ddpg's 0.05), a shimmy a real robot would shake at; the noise on the
+    previous turn and on the goal's heading makes flipping on them cost. 0 is the paper's
+    method, which has none."""
+    actor_smooth_sigma: float = 0.05
+    """Standard deviation of that noise, in the observation's units (each entry is scaled to
+    [0, 1] or [-1, 1]: ``app.game.layout``); CAPS's order of magnitude."""
     demo_pretrain_updates: int = 0
     """Gradient steps on the demonstrations alone before the first self-play step (DQfD's
     pre-training phase). 0 is the paper's method, which has none; they cost no environment
@@ -296,6 +308,7 @@ class LearnerConfig:
             "target_noise_clip",
             "demo_share_max",
             "n_step",
+            "actor_smooth_sigma",
         )
         for name in positive:
             if getattr(self, name) <= 0:
@@ -312,6 +325,7 @@ class LearnerConfig:
             "per_eps_demo",
             "bc_weight",
             "actor_preact_weight",
+            "actor_smooth_weight",
             "critic_huber_delta",
             "demo_pretrain_updates",
             "noise_sigma",

@@ -14,8 +14,10 @@ The step (REFERENCE.md sections 1 and 5):
   ``bc_weight`` > 0, ``bc_weight * mean|Q_1(s, a)| * mean over kept demonstration rows of
   |pi(s) - a|^2``; a row is kept when it is a demonstration and, with ``bc_q_filter``, when
   ``Q_1(s, a) > Q_1(s, pi(s))``; plus, with ``actor_preact_weight`` > 0,
-  ``actor_preact_weight * mean|Q_1(s, a)| * mean |z|^2`` on the actor's pre-activation ``z``),
-  and the target networks move by ``tau``. Both the critic's and
+  ``actor_preact_weight * mean|Q_1(s, a)| * mean |z|^2`` on the actor's pre-activation ``z``;
+  plus, with ``actor_smooth_weight`` > 0, ``actor_smooth_weight * mean|Q_1(s, a)| * mean
+  |pi(s) - pi(s + n)|^2`` with ``n ~ N(0, actor_smooth_sigma)``, both actions through the
+  actor's gradient), and the target networks move by ``tau``. Both the critic's and
   the actor's gradient are taken on the critic as it was before this step.
 - Priority ``p_i = delta_i^2 + lambda |grad_a Q_1(s_i, a_i)|^2 + eps`` plus ``eps_D`` for
   demonstrations, with ``delta`` the first critic's TD error.
@@ -155,6 +157,22 @@ def preact_gradient(z: torch.Tensor, q: torch.Tensor, config: LearnerConfig) -> 
     return z * (config.actor_preact_weight * q.abs().mean() * 2.0 / z.shape[0])
 
 
+def actor_inputs(obs: torch.Tensor, config: LearnerConfig) -> torch.Tensor:
+    """What the actor's step runs the actor on: the batch's observations, and with
+    ``actor_smooth_weight`` a noisy copy of them below (twice the rows), so that one pass
+    gives both ``pi(s)`` and ``pi(s + n)``."""
+    if config.actor_smooth_weight == 0:
+        return obs
+    return torch.cat([obs, obs + torch.randn_like(obs) * config.actor_smooth_sigma])
+
+
+def smooth_gradient(pi_all: torch.Tensor, q: torch.Tensor, config: LearnerConfig) -> torch.Tensor:
+    """d/d(actions on :func:`actor_inputs`' rows) of the smoothness term (module docstring)."""
+    pi, noisy = pi_all.chunk(2)
+    g = (pi - noisy) * (config.actor_smooth_weight * q.abs().mean() * 2.0 / pi.shape[0])
+    return torch.cat([g, -g])
+
+
 def _mean_where(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean of ``values`` over ``mask`` (NaN when the mask is empty), without a sync."""
     return (values * mask).sum() / mask.sum()
@@ -222,13 +240,18 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
         (grad_a,) = torch.autograd.grad(qs[0].sum(), actions, retain_graph=True)
         pi = q_pi = None
         if actor_step:  # on the critic before its step
-            z = agent.actor.preact(batch.obs).float()
-            pi = Actor.squash(z)
+            n = batch.obs.shape[0]
+            z_all = agent.actor.preact(actor_inputs(batch.obs, cfg)).float()
+            pi_all = Actor.squash(z_all)
+            z, pi = z_all[:n], pi_all[:n]
             q_pi = agent.critic(batch.obs, pi).float()
             actor_loss = -q_pi.mean()
             if cfg.actor_preact_weight > 0:
                 scale = cfg.actor_preact_weight * qs[0].detach().abs().mean()
                 actor_loss = actor_loss + scale * z.square().sum(-1).mean()
+            if cfg.actor_smooth_weight > 0:
+                scale = cfg.actor_smooth_weight * qs[0].detach().abs().mean()
+                actor_loss = actor_loss + scale * (pi - pi_all[n:]).square().sum(-1).mean()
             if cfg.bc_weight > 0:
                 q, keep = qs[0].detach(), bc_keep(batch, qs[0].detach(), q_pi.detach(), cfg)
                 cloned = ((pi - batch.actions).square().sum(-1) * keep).sum() / keep.sum().clamp(
@@ -276,26 +299,32 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
             backprop.critic_unit_backward(c, p) for c, p in zip(agent.critics, passes, strict=True)
         ]
         first = passes[0]  # unit[0].action: grad_a Q_1(s, a)
-        a = c_pi = None
-        if actor_step:
-            a = backprop.actor_forward(agent.actor, batch.obs)
-            c_pi = backprop.critic_head(agent.critic, first.obs, first.h1, first.trunk, a.action)
+        a = c_pi = pi = None
+        n = target.shape[0]
+        if actor_step:  # a's rows: the batch, then with smoothing its noisy copy
+            a = backprop.actor_forward(agent.actor, actor_inputs(batch.obs, cfg))
+            pi = a.action[:n]
+            c_pi = backprop.critic_head(agent.critic, first.obs, first.h1, first.trunk, pi)
             dq_dpi = backprop.critic_unit_backward(agent.critic, c_pi).action
 
-        n = target.shape[0]
         for critic, p, unit in zip(agent.critics, passes, units, strict=True):
             error = critic_row_error(target - p.q, cfg)
             backprop.critic_backward(critic, p, unit, (-2.0 / n) * batch.weights * error)
         agent.critic_opt.step()
 
         if actor_step:
-            grad_pi = dq_dpi * (-1.0 / n)  # d/dpi of -mean Q(s, pi(s))
+            grad_all = torch.zeros_like(a.action)
+            if cfg.actor_smooth_weight > 0:
+                grad_all = smooth_gradient(a.action, first.q, cfg)
+            grad_pi = grad_all[:n]  # a view: what is added to it lands in grad_all
+            grad_pi -= dq_dpi / n  # d/dpi of -mean Q(s, pi(s))
             if cfg.bc_weight > 0:
-                grad_pi += bc_gradient(a.action, batch, first.q, c_pi.q, cfg)
+                grad_pi += bc_gradient(pi, batch, first.q, c_pi.q, cfg)
             grad_z = None
             if cfg.actor_preact_weight > 0:
-                grad_z = preact_gradient(a.z, first.q, cfg)
-            backprop.actor_backward(agent.actor, a, grad_pi, grad_z)
+                grad_z = torch.zeros_like(a.z)
+                grad_z[:n] = preact_gradient(a.z[:n], first.q, cfg)
+            backprop.actor_backward(agent.actor, a, grad_all, grad_z)
             _after_actor_step(agent)
     agent.updates += 1
     td_error = target - first.q
@@ -306,7 +335,7 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
             td_error,
             first.q,
             None if c_pi is None else c_pi.q,
-            None if a is None else a.action,
+            None if a is None else pi,
         ),
         td_error=td_error,
     )
