@@ -29,6 +29,9 @@ def test_missions_of_the_served_checkpoint_and_their_plot(tmp_path):
     assert [row[0] for row in rows] == ["1000000", "1000001"]
     assert all(row[1] in ("arrived", "timeout", "collided") for row in rows)
     assert all(0.0 <= float(row[5]) <= 1.0 for row in rows)  # mean commanded speed
+    assert all(0.0 <= float(row[9]) <= 1.0 for row in rows)  # share of reversed turns
+    header = next(line for line in done.stdout.splitlines() if line.startswith("seed"))
+    assert header.split()[9] == "flips"
     assert figure.stat().st_size > 10_000
 
 
