@@ -23,7 +23,8 @@ def run_script(*args) -> subprocess.CompletedProcess:
 def test_missions_of_the_served_checkpoint_and_their_plot(tmp_path):
     run_id = finished_ddpg_run(tmp_path, "corridor")
     figure = tmp_path / "paths.png"
-    done = run_script(tmp_path, run_id, "--missions", 2, "--plot", figure)
+    turns = tmp_path / "turns.png"
+    done = run_script(tmp_path, run_id, "--missions", 2, "--plot", figure, "--turns", turns)
     assert done.returncode == 0, done.stderr
     rows = [line.split() for line in done.stdout.splitlines() if line[:1].isdigit()]
     assert [row[0] for row in rows] == ["1000000", "1000001"]
@@ -33,6 +34,7 @@ def test_missions_of_the_served_checkpoint_and_their_plot(tmp_path):
     header = next(line for line in done.stdout.splitlines() if line.startswith("seed"))
     assert header.split()[9] == "flips"
     assert figure.stat().st_size > 10_000
+    assert turns.stat().st_size > 10_000
 
 
 def test_a_run_without_checkpoints_is_a_clear_error(tmp_path):
