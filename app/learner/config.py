@@ -214,18 +214,18 @@ class LearnerConfig:
     speed, copied from a demonstrator at full speed: docs/results/), where the sigmoid is flat
     and the actor can hardly learn to slow down near an obstacle; the term keeps ``z`` where
     the heads still have a slope. 0 is the paper's method, which has none."""
-    actor_smooth_weight: float = 0.0
-    """Weight of a smoothness term ``|pi(s) - pi(s + n)|^2``, ``n ~ N(0, actor_smooth_sigma)``
-    on every observation entry, in the actor's loss, in units of the batch's mean |Q(s, a)|
-    as ``bc_weight`` (the spatial term of CAPS, Mysore et al. 2021). Why: keyboard players'
-    turns are -1, 0 or +1, and actors that learn from them turn full left and full right on
-    alternate steps (session 14, cluttered, 1,000 expert steps: a mean |dw| of 1.65 rad/s a
-    step at a w_max of 1, ddpg's 0.05), a shimmy a real robot would shake at; the noise on the
-    previous turn and on the goal's heading makes flipping on them cost. 0 is the paper's
-    method, which has none."""
-    actor_smooth_sigma: float = 0.05
-    """Standard deviation of that noise, in the observation's units (each entry is scaled to
-    [0, 1] or [-1, 1]: ``app.game.layout``); CAPS's order of magnitude."""
+    actor_rate_weight: float = 0.0
+    """Weight of an action-rate term ``|pi(s) - a_prev|^2`` in the actor's loss, ``a_prev``
+    the action executed on the step before, which the observation carries (``prev_v``,
+    ``prev_w``), in units of the batch's mean |Q(s, a)| as ``bc_weight``: CAPS's temporal
+    smoothness (Mysore et al. 2021) without a second state. Why: keyboard players turn -1, 0
+    or +1, and the crowd preset's actors learned from 1,000 expert keyboard steps to turn full
+    left and full right on alternate steps (session 15, cluttered: 85-97% of steps reverse
+    the turn, mean |dw| 1.6-1.75 rad/s a step, ddpg's 0.02-0.06), a shimmy a real robot
+    would shake at and that slows its drive. CAPS's spatial term (the action's change under
+    noise on the observation) did not stop it: the shimmy is smooth in the observation (the
+    next turn is minus the previous one), and at a weight of 0.1 the actor settled on
+    turning on the spot. 0 is the paper's method, which has none."""
     demo_pretrain_updates: int = 0
     """Gradient steps on the demonstrations alone before the first self-play step (DQfD's
     pre-training phase). 0 is the paper's method, which has none; they cost no environment
@@ -308,7 +308,6 @@ class LearnerConfig:
             "target_noise_clip",
             "demo_share_max",
             "n_step",
-            "actor_smooth_sigma",
         )
         for name in positive:
             if getattr(self, name) <= 0:
@@ -325,7 +324,7 @@ class LearnerConfig:
             "per_eps_demo",
             "bc_weight",
             "actor_preact_weight",
-            "actor_smooth_weight",
+            "actor_rate_weight",
             "critic_huber_delta",
             "demo_pretrain_updates",
             "noise_sigma",

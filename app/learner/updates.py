@@ -15,9 +15,9 @@ The step (REFERENCE.md sections 1 and 5):
   |pi(s) - a|^2``; a row is kept when it is a demonstration and, with ``bc_q_filter``, when
   ``Q_1(s, a) > Q_1(s, pi(s))``; plus, with ``actor_preact_weight`` > 0,
   ``actor_preact_weight * mean|Q_1(s, a)| * mean |z|^2`` on the actor's pre-activation ``z``;
-  plus, with ``actor_smooth_weight`` > 0, ``actor_smooth_weight * mean|Q_1(s, a)| * mean
-  |pi(s) - pi(s + n)|^2`` with ``n ~ N(0, actor_smooth_sigma)``, both actions through the
-  actor's gradient), and the target networks move by ``tau``. Both the critic's and
+  plus, with ``actor_rate_weight`` > 0, ``actor_rate_weight * mean|Q_1(s, a)| * mean
+  |pi(s) - a_prev(s)|^2``, ``a_prev`` the previous step's executed action that the
+  observation carries), and the target networks move by ``tau``. Both the critic's and
   the actor's gradient are taken on the critic as it was before this step.
 - Priority ``p_i = delta_i^2 + lambda |grad_a Q_1(s_i, a_i)|^2 + eps`` plus ``eps_D`` for
   demonstrations, with ``delta`` the first critic's TD error.
@@ -38,7 +38,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from app.game.layout import ACTION_HIGH, ACTION_LOW
+from app.game.layout import ACTION_HIGH, ACTION_LOW, PREV_V, PREV_W
 from app.learner import backprop
 from app.learner.config import LearnerConfig
 from app.learner.networks import Actor
@@ -157,20 +157,18 @@ def preact_gradient(z: torch.Tensor, q: torch.Tensor, config: LearnerConfig) -> 
     return z * (config.actor_preact_weight * q.abs().mean() * 2.0 / z.shape[0])
 
 
-def actor_inputs(obs: torch.Tensor, config: LearnerConfig) -> torch.Tensor:
-    """What the actor's step runs the actor on: the batch's observations, and with
-    ``actor_smooth_weight`` a noisy copy of them below (twice the rows), so that one pass
-    gives both ``pi(s)`` and ``pi(s + n)``."""
-    if config.actor_smooth_weight == 0:
-        return obs
-    return torch.cat([obs, obs + torch.randn_like(obs) * config.actor_smooth_sigma])
+def previous_action(obs: torch.Tensor) -> torch.Tensor:
+    """The action executed on the step before each observation, which it carries (``[v, w]``
+    as fractions of v_max and w_max, the action's own units: ``app.game.layout``)."""
+    return obs[:, PREV_V : PREV_W + 1]
 
 
-def smooth_gradient(pi_all: torch.Tensor, q: torch.Tensor, config: LearnerConfig) -> torch.Tensor:
-    """d/d(actions on :func:`actor_inputs`' rows) of the smoothness term (module docstring)."""
-    pi, noisy = pi_all.chunk(2)
-    g = (pi - noisy) * (config.actor_smooth_weight * q.abs().mean() * 2.0 / pi.shape[0])
-    return torch.cat([g, -g])
+def rate_gradient(
+    pi: torch.Tensor, obs: torch.Tensor, q: torch.Tensor, config: LearnerConfig
+) -> torch.Tensor:
+    """d/dpi of the action-rate term (see the module docstring)."""
+    scale = config.actor_rate_weight * q.abs().mean() * 2.0 / pi.shape[0]
+    return (pi - previous_action(obs)) * scale
 
 
 def _mean_where(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -240,18 +238,17 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
         (grad_a,) = torch.autograd.grad(qs[0].sum(), actions, retain_graph=True)
         pi = q_pi = None
         if actor_step:  # on the critic before its step
-            n = batch.obs.shape[0]
-            z_all = agent.actor.preact(actor_inputs(batch.obs, cfg)).float()
-            pi_all = Actor.squash(z_all)
-            z, pi = z_all[:n], pi_all[:n]
+            z = agent.actor.preact(batch.obs).float()
+            pi = Actor.squash(z)
             q_pi = agent.critic(batch.obs, pi).float()
             actor_loss = -q_pi.mean()
             if cfg.actor_preact_weight > 0:
                 scale = cfg.actor_preact_weight * qs[0].detach().abs().mean()
                 actor_loss = actor_loss + scale * z.square().sum(-1).mean()
-            if cfg.actor_smooth_weight > 0:
-                scale = cfg.actor_smooth_weight * qs[0].detach().abs().mean()
-                actor_loss = actor_loss + scale * (pi - pi_all[n:]).square().sum(-1).mean()
+            if cfg.actor_rate_weight > 0:
+                scale = cfg.actor_rate_weight * qs[0].detach().abs().mean()
+                change = pi - previous_action(batch.obs)
+                actor_loss = actor_loss + scale * change.square().sum(-1).mean()
             if cfg.bc_weight > 0:
                 q, keep = qs[0].detach(), bc_keep(batch, qs[0].detach(), q_pi.detach(), cfg)
                 cloned = ((pi - batch.actions).square().sum(-1) * keep).sum() / keep.sum().clamp(
@@ -299,32 +296,28 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
             backprop.critic_unit_backward(c, p) for c, p in zip(agent.critics, passes, strict=True)
         ]
         first = passes[0]  # unit[0].action: grad_a Q_1(s, a)
-        a = c_pi = pi = None
-        n = target.shape[0]
-        if actor_step:  # a's rows: the batch, then with smoothing its noisy copy
-            a = backprop.actor_forward(agent.actor, actor_inputs(batch.obs, cfg))
-            pi = a.action[:n]
-            c_pi = backprop.critic_head(agent.critic, first.obs, first.h1, first.trunk, pi)
+        a = c_pi = None
+        if actor_step:
+            a = backprop.actor_forward(agent.actor, batch.obs)
+            c_pi = backprop.critic_head(agent.critic, first.obs, first.h1, first.trunk, a.action)
             dq_dpi = backprop.critic_unit_backward(agent.critic, c_pi).action
 
+        n = target.shape[0]
         for critic, p, unit in zip(agent.critics, passes, units, strict=True):
             error = critic_row_error(target - p.q, cfg)
             backprop.critic_backward(critic, p, unit, (-2.0 / n) * batch.weights * error)
         agent.critic_opt.step()
 
         if actor_step:
-            grad_all = torch.zeros_like(a.action)
-            if cfg.actor_smooth_weight > 0:
-                grad_all = smooth_gradient(a.action, first.q, cfg)
-            grad_pi = grad_all[:n]  # a view: what is added to it lands in grad_all
-            grad_pi -= dq_dpi / n  # d/dpi of -mean Q(s, pi(s))
+            grad_pi = dq_dpi * (-1.0 / n)  # d/dpi of -mean Q(s, pi(s))
             if cfg.bc_weight > 0:
-                grad_pi += bc_gradient(pi, batch, first.q, c_pi.q, cfg)
+                grad_pi += bc_gradient(a.action, batch, first.q, c_pi.q, cfg)
+            if cfg.actor_rate_weight > 0:
+                grad_pi += rate_gradient(a.action, batch.obs, first.q, cfg)
             grad_z = None
             if cfg.actor_preact_weight > 0:
-                grad_z = torch.zeros_like(a.z)
-                grad_z[:n] = preact_gradient(a.z[:n], first.q, cfg)
-            backprop.actor_backward(agent.actor, a, grad_all, grad_z)
+                grad_z = preact_gradient(a.z, first.q, cfg)
+            backprop.actor_backward(agent.actor, a, grad_pi, grad_z)
             _after_actor_step(agent)
     agent.updates += 1
     td_error = target - first.q
@@ -335,7 +328,7 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
             td_error,
             first.q,
             None if c_pi is None else c_pi.q,
-            None if a is None else pi,
+            None if a is None else a.action,
         ),
         td_error=td_error,
     )

@@ -93,10 +93,8 @@ def test_round_trip_and_validation_name_the_field():
         LearnerConfig(demo_share_max=0)
     with pytest.raises(LearnerConfigError, match="'demo_share_max' must be in"):
         LearnerConfig(demo_share_max=1.5)
-    with pytest.raises(LearnerConfigError, match="'actor_smooth_weight' must be >= 0"):
-        LearnerConfig(actor_smooth_weight=-1.0)
-    with pytest.raises(LearnerConfigError, match="'actor_smooth_sigma' must be > 0"):
-        LearnerConfig(actor_smooth_sigma=0.0)
+    with pytest.raises(LearnerConfigError, match="'actor_rate_weight' must be >= 0"):
+        LearnerConfig(actor_rate_weight=-1.0)
     assert issubclass(LearnerConfigError, ValueError)
 
 

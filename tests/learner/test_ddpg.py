@@ -290,21 +290,19 @@ def test_behaviour_cloning_step_equals_the_autograd_loss_step(q_filter):
     assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
 
 
-def test_smoothness_step_equals_the_autograd_loss_step():
-    """The smoothness term as CAPS writes it, on the noise the update drew (same torch seed)."""
-    cfg = TINY.replace(actor_lr=1e-2, actor_smooth_weight=0.5, actor_smooth_sigma=0.1)
+def test_action_rate_step_equals_the_autograd_loss_step():
+    """The action-rate term written out: the actor's action against the previous action that
+    each observation carries in its last two entries."""
+    cfg = TINY.replace(actor_lr=1e-2, actor_rate_weight=0.5)
     agent, reference = agent_and_reference(cfg)
     batch = random_batch()
     critic, actor = reference.critic, reference.actor
     with torch.no_grad():
         q = critic(batch.obs, batch.actions)
-    torch.manual_seed(7)
     agent.update(batch)
-    torch.manual_seed(7)
-    noisy = batch.obs + torch.randn_like(batch.obs) * 0.1
     pi = actor(batch.obs)
-    spread = (pi - actor(noisy)).square().sum(-1).mean()
-    loss = -critic(batch.obs, pi).mean() + 0.5 * q.abs().mean() * spread
+    change = (pi - batch.obs[:, 26:28]).square().sum(-1).mean()
+    loss = -critic(batch.obs, pi).mean() + 0.5 * q.abs().mean() * change
     assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
 
 
