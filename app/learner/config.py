@@ -174,7 +174,13 @@ class LearnerConfig:
     cap). Why a cap: demonstrations are permanent and a live service's grow without bound, so
     without one the agent's own steps (its own mistakes) become a vanishing share of what it
     learns from; with 30,000 demonstration steps they would be most of every batch for the
-    whole of a 25,000-step run."""
+    whole of a 25,000-step run. Measured with ``td3fd-crowd`` (session 15,
+    docs/results/README.md): in the corridor, with 30,007 expert keyboard steps of which half
+    the missions timed out, 0.25 with ``heading_input=sincos`` served 19/0/1, 20/0/0 and
+    17/0/3 (arrivals/collisions/timeouts of 20; 82/0, 98/0, 89/1 in 100), every seed at
+    issue 13's corridor target, where session 14's uncapped runs collided 4-7 times in 100;
+    in the cluttered world, with 30,011 steps of which 88% of missions arrived, 0.25 circled
+    its goals on seed 0 (1/5 in 100) where the uncapped run arrived 97/2. So 1 stays."""
     use_demos: bool = True
     """Load human and scripted transitions from the pool as permanent demonstrations."""
     demo_quality_min: float = 0.0
@@ -221,11 +227,15 @@ class LearnerConfig:
     smoothness (Mysore et al. 2021) without a second state. Why: keyboard players turn -1, 0
     or +1, and the crowd preset's actors learned from 1,000 expert keyboard steps to turn full
     left and full right on alternate steps (session 15, cluttered: 85-97% of steps reverse
-    the turn, mean |dw| 1.6-1.75 rad/s a step, ddpg's 0.02-0.06), a shimmy a real robot
-    would shake at and that slows its drive. CAPS's spatial term (the action's change under
-    noise on the observation) did not stop it: the shimmy is smooth in the observation (the
-    next turn is minus the previous one), and at a weight of 0.1 the actor settled on
-    turning on the spot. 0 is the paper's method, which has none."""
+    the turn, mean |dw| 1.5-1.75 rad/s a step, ddpg's 0.02-0.06), a shimmy a real robot
+    would shake at and that slows its drive. At 0.05 (session 15, same pool, seeds 0-1) the
+    served actors reversed their turn on 0-0.2% of steps (mean |dw| 0.03-0.04), arrived in
+    253-288 steps where ``td3fd-crowd`` took 331-347 on the same missions, and arrived
+    99/1 and 95/5 in 100 against 87/1 and 86/0: worse on seed 1 by the ranking rule, so not
+    in the preset yet, and not measured in the corridor. CAPS's spatial term (the action's
+    change under noise on the observation) did not stop the shimmy: it is smooth in the
+    observation (the next turn is minus the previous one), and at a weight of 0.1 the actor
+    settled on turning on the spot. 0 is the paper's method, which has none."""
     demo_pretrain_updates: int = 0
     """Gradient steps on the demonstrations alone before the first self-play step (DQfD's
     pre-training phase). 0 is the paper's method, which has none; they cost no environment
