@@ -227,7 +227,7 @@ class LearnerConfig:
     smoothness (Mysore et al. 2021) without a second state. Why: keyboard players turn -1, 0
     or +1, and the crowd preset's actors learned from 1,000 expert keyboard steps to turn full
     left and full right on alternate steps (session 15, cluttered: 81-97% of steps reverse
-    the turn, mean |dw| 1.47-1.76 rad/s a step, ddpg's 0.02-0.04), a shimmy a real robot
+    the turn, mean |dw| 1.47-1.76 rad/s a step, ddpg's 0.015-0.027), a shimmy a real robot
     would shake at and that slows its drive. At 0.05 (session 15, same pool, seeds 0-1) the
     served actors reversed their turn on 0-0.2% of steps (mean |dw| 0.03-0.04), arrived in
     253-288 steps on average where ``td3fd-crowd`` took 331-347, and arrived

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from app.game.layout import GOAL_HEADING
+from app.game.layout import GOAL_HEADING, PREV_V, PREV_W
 from app.learner.config import LearnerConfig, LearnerConfigError
 from app.learner.ddpg import DDPGAgent
 from app.learner.networks import Actor, Critic, ObservationInput
@@ -292,7 +292,7 @@ def test_behaviour_cloning_step_equals_the_autograd_loss_step(q_filter):
 
 def test_action_rate_step_equals_the_autograd_loss_step():
     """The action-rate term written out: the actor's action against the previous action that
-    each observation carries in its last two entries."""
+    each observation carries."""
     cfg = TINY.replace(actor_lr=1e-2, actor_rate_weight=0.5)
     agent, reference = agent_and_reference(cfg)
     batch = random_batch()
@@ -301,7 +301,7 @@ def test_action_rate_step_equals_the_autograd_loss_step():
         q = critic(batch.obs, batch.actions)
     agent.update(batch)
     pi = actor(batch.obs)
-    change = (pi - batch.obs[:, 26:28]).square().sum(-1).mean()
+    change = (pi - batch.obs[:, [PREV_V, PREV_W]]).square().sum(-1).mean()
     loss = -critic(batch.obs, pi).mean() + 0.5 * q.abs().mean() * change
     assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
 
