@@ -39,7 +39,14 @@ from app.learner.updates import target_action, td_target
 
 UPDATE_TARGET = 1.3
 TD3_TARGET = 1.2
-TD3_VARIANTS = ("td3fd", "td3fd_autograd", "td3fd_layer_norm", "plain_td3")
+TD3_VARIANTS = (
+    "td3fd",
+    "td3fd_autograd",
+    "td3fd_layer_norm",
+    "td3fd_bf16",
+    "plain_td3",
+    "plain_td3_autocast",
+)
 PER_TARGET = 1_000_000.0
 PER_CAPACITY = 1_000_000
 QUICK_CAPACITY = 100_000
@@ -237,12 +244,14 @@ def bench_updates(
     td3_autograd = DDPGAgent(td3_config.replace(fast_path=False), seed=0)
     td3_layer_norm = DDPGAgent(td3_config.replace(critic_layer_norm=True), seed=0)  # autograd
     bf16_agent = DDPGAgent(config.replace(update_precision="bfloat16"), seed=0)
+    td3_bf16 = DDPGAgent(td3_config.replace(update_precision="bfloat16"), seed=0)
     # same seed, same starting weights in every variant
     batch = _random_batch(batch_size, np.random.default_rng(0))
     plain = Baseline(agent, with_priorities=False)
     with_prio = Baseline(agent, with_priorities=True)
     autocast = Baseline(agent, with_priorities=False, autocast=True)
     plain_td3 = Baseline(td3, with_priorities=False)
+    plain_td3_autocast = Baseline(td3, with_priorities=False, autocast=True)
 
     def twice(update: Callable[[Batch], object]) -> Callable[[], None]:
         return lambda: (update(batch), update(batch))
@@ -257,7 +266,9 @@ def bench_updates(
             "td3fd": twice(td3.update),
             "td3fd_autograd": twice(td3_autograd.update),
             "td3fd_layer_norm": twice(td3_layer_norm.update),
+            "td3fd_bf16": twice(td3_bf16.update),
             "plain_td3": twice(plain_td3.update),
+            "plain_td3_autocast": twice(plain_td3_autocast.update),
         },
         seconds,
         rounds,
@@ -382,17 +393,21 @@ def _report(args: argparse.Namespace, seconds: float, rounds: int) -> str:
         "`torch.autocast('cpu', torch.bfloat16)`; this CPU multiplies bfloat16 in hardware "
         f"(AMX or AVX512-BF16): {'yes' if backprop.native_bfloat16() else 'no, it emulates it'}:",
         "",
-        "| batch | navcoach update, bfloat16 products | speed-up vs plain float32 "
-        "| plain DDPG update under autocast | speed-up vs plain float32 "
+        "| update | batch | navcoach, bfloat16 products | speed-up vs plain float32 "
+        "| plain update under autocast | speed-up vs plain float32 "
         "| navcoach bfloat16 vs plain autocast |",
-        "|---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for bs, r in results.items():
-        lines.append(
-            f"| {bs} | {_cell(r, 'navcoach_bf16')} | {_ratio(r, 'navcoach_bf16', 'plain')} "
-            f"| {_cell(r, 'plain_autocast')} | {_ratio(r, 'plain_autocast', 'plain')} "
-            f"| {_ratio(r, 'navcoach_bf16', 'plain_autocast')} |"
-        )
+        for name, ours, plain in (
+            ("DDPG", "navcoach_bf16", "plain"),
+            ("TD3 (`td3fd`)", "td3fd_bf16", "plain_td3"),
+        ):
+            auto = f"{plain}_autocast"
+            lines.append(
+                f"| {name} | {bs} | {_cell(r, ours)} | {_ratio(r, ours, plain)} "
+                f"| {_cell(r, auto)} | {_ratio(r, auto, plain)} | {_ratio(r, ours, auto)} |"
+            )
     capacity = QUICK_CAPACITY if args.quick else PER_CAPACITY
     buf = _filled_buffer(capacity)
     lines += [

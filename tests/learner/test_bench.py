@@ -50,7 +50,9 @@ def test_update_bench_times_every_variant():
         "td3fd",
         "td3fd_autograd",
         "td3fd_layer_norm",
+        "td3fd_bf16",
         "plain_td3",
+        "plain_td3_autocast",
     }
     assert all(rate.cpu > 0 for rate in r.values())
 
@@ -68,6 +70,8 @@ def test_report_has_a_table_with_targets(monkeypatch):
             "td3fd_autograd": bench.Rate(9.0, 8.0),
             "td3fd_layer_norm": bench.Rate(7.0, 6.0),
             "plain_td3": bench.Rate(10.0, 9.0),
+            "td3fd_bf16": bench.Rate(25.0, 24.0),
+            "plain_td3_autocast": bench.Rate(16.0, 15.0),
         },
     )
     args = argparse.Namespace(
@@ -75,7 +79,8 @@ def test_report_has_a_table_with_targets(monkeypatch):
     )
     text = bench.run_bench(args)
     assert "| 32 | 10.0 (9.0) | 10.0 (9.0) | 1.00x | NOT met |" in text
-    assert "| 32 | 30.0 (29.0) | 3.00x | 20.0 (19.0) | 2.00x | 1.50x |" in text
+    assert "| DDPG | 32 | 30.0 (29.0) | 3.00x | 20.0 (19.0) | 2.00x | 1.50x |" in text
+    assert "| TD3 (`td3fd`) | 32 | 25.0 (24.0) | 2.50x | 16.0 (15.0) | 1.60x | 1.56x |" in text
     assert (
         "| 32 | 13.0 (12.0) | 9.0 (8.0) | 10.0 (9.0) | 1.30x | met | 0.90x | 7.0 (6.0) | 0.70x |"
         in text
