@@ -103,7 +103,11 @@ class LearnerConfig:
     """Precision of the update's large (hidden x hidden) matrix products: 'float32', or
     'bfloat16' (both factors rounded to bfloat16, the product accumulated and returned in
     float32; Adam, the targets and the priorities stay float32). bfloat16 is several times
-    faster on CPUs with AMX or AVX512-BF16 and slower on others (``navcoach bench learner``)."""
+    faster on CPUs with AMX or AVX512-BF16 and slower on others (``navcoach bench learner``).
+    It changes what is learnt, though: with ``td3fd-crowd`` (session 16, cluttered world,
+    1,001 expert keyboard steps, seeds 0-1) its served actors scored 97/3 and 91/8
+    (arrivals/collisions in 100) against float32's 96/0 and 100/0, in half the learner's
+    wall-clock (225 s against 451 s); so no preset uses it."""
     critic_layer_norm: bool = False
     """LayerNorm on each of the critic's hidden layers, before its ReLU. Why: a critic
     trained beside demonstrations extrapolates to the actions they do not hold, and the
@@ -231,8 +235,12 @@ class LearnerConfig:
     would shake at and that slows its drive. At 0.05 (session 15, same pool, seeds 0-1) the
     served actors reversed their turn on 0-0.2% of steps (mean |dw| 0.03-0.04), arrived in
     253-288 steps on average where ``td3fd-crowd`` took 331-347, and arrived
-    99/1 and 95/5 in 100 against 87/1 and 86/0: worse on seed 1 by the ranking rule, so not
-    in the preset yet, and not measured in the corridor. CAPS's spatial term (the action's
+    99/1 and 95/5 in 100 against 87/1 and 86/0. Session 16 (another recording of 1,001 steps,
+    seeds 0-4): 99/0, 100/0, 98/2, 84/2, 99/0 against 96/0, 100/0, 95/3, 96/0, 97/3; the served
+    actor met the cluttered target (19/20 with 0 collisions; 95/100 with at most 2) on 4 seeds
+    of 5 against 3, and ``td3fd-crowd`` takes 0.05 since. Its one corridor seed (session 16,
+    a recording whose players arrived once in 4 missions) served 17/2 against 60/6: the actor
+    drove at 0.6 of full speed and timed out in 15 of 20; the corridor at 5 seeds is open. CAPS's spatial term (the action's
     change under noise on the observation) did not stop the shimmy: it is smooth in the
     observation (the next turn is minus the previous one), and at a weight of 0.1 the actor
     settled on turning on the spot. 0 is the paper's method, which has none."""
@@ -445,6 +453,7 @@ CROWD_SWITCHES = {
     "n_step": 5,
     "demo_quality_min": 0.1,
     "gamma": 0.98,
+    "actor_rate_weight": 0.05,
 }
 """What ``td3fd-crowd`` adds to ``td3fd``, each for a failure measured with keyboard players'
 demonstrations (docs/results/README.md): the warm-up for the early collapse on
@@ -453,8 +462,11 @@ the keyboard's bounds, where ``ddpgfd`` stands still (session 12); 5-step return
 corridor (sessions 10-11); the minimum quality for an episode stuck beside a wall (session
 11), raised from 0.05 to 0.1 for the novices' creeping drives of the default crowd mix
 (scores 0.06-0.07, session 13); gamma 0.98 for the timeouts (session 13: at gamma 0.9, a
-horizon of about 10 steps, the robot drove past goals and away from ones behind it). Session
-12 measured it without the last two (its pages' ``td3fd-warm-preact-n5q``); session 13's
+horizon of about 10 steps, the robot drove past goals and away from ones behind it); the
+action-rate term for the keyboard's full-left, full-right shimmy (session 16: by the rule set
+down before the seeds finished, it won 3 of 5 cluttered seeds, tied 1, and its median score
+was 99 against 96; see ``actor_rate_weight``). Session
+12 measured it without the last three (its pages' ``td3fd-warm-preact-n5q``); session 13's
 pages call this one ``td3fd-crowd-g98q10`` (``td3fd-crowd-g98`` in the corridor, whose
 demonstrations all score above 0.1, so the two thresholds keep the same episodes)."""
 
@@ -483,8 +495,9 @@ PRESETS: dict[str, Preset] = {
     "td3fd-crowd": Preset(
         "td3fd-crowd",
         "td3fd for keyboard players: 1,000 own steps before the first update, a pull that keeps "
-        "the actor off its bounds, 5-step returns, gamma 0.98, and no demonstration episode "
-        "scoring below 0.1 (crashes, idling, creeping)",
+        "the actor off its bounds, 5-step returns, gamma 0.98, no demonstration episode "
+        "scoring below 0.1 (crashes, idling, creeping), and a penalty on the action's change "
+        "from the previous step's (the keyboard's shimmy)",
         {**TD3_SWITCHES, **CROWD_SWITCHES},
     ),
 }
