@@ -238,9 +238,11 @@ class LearnerConfig:
     99/1 and 95/5 in 100 against 87/1 and 86/0. Session 16 (another recording of 1,001 steps,
     seeds 0-4): 99/0, 100/0, 98/2, 84/2, 99/0 against 96/0, 100/0, 95/3, 96/0, 97/3; the served
     actor met the cluttered target (19/20 with 0 collisions; 95/100 with at most 2) on 4 seeds
-    of 5 against 3, and ``td3fd-crowd`` takes 0.05 since. Its one corridor seed (session 16,
-    a recording whose players arrived once in 4 missions) served 17/2 against 60/6: the actor
-    drove at 0.6 of full speed and timed out in 15 of 20; the corridor at 5 seeds is open. CAPS's spatial term (the action's
+    of 5 against 3, which met the rule set down before those seeds finished. But in the
+    corridor (session 16, a recording whose players arrived once in 4 missions) it lost both
+    seeds run: 17/2 and 40/1 against 60/6 and 67/3 (its seed-0 actor drove at 0.6 of full
+    speed and timed out in 15 of 20), so ``td3fd-crowd`` does not take it: a preset that
+    wins in one world and loses in the other would be tuned to the world. CAPS's spatial term (the action's
     change under noise on the observation) did not stop the shimmy: it is smooth in the
     observation (the next turn is minus the previous one), and at a weight of 0.1 the actor
     settled on turning on the spot. 0 is the paper's method, which has none."""
@@ -453,7 +455,6 @@ CROWD_SWITCHES = {
     "n_step": 5,
     "demo_quality_min": 0.1,
     "gamma": 0.98,
-    "actor_rate_weight": 0.05,
 }
 """What ``td3fd-crowd`` adds to ``td3fd``, each for a failure measured with keyboard players'
 demonstrations (docs/results/README.md): the warm-up for the early collapse on
@@ -462,11 +463,8 @@ the keyboard's bounds, where ``ddpgfd`` stands still (session 12); 5-step return
 corridor (sessions 10-11); the minimum quality for an episode stuck beside a wall (session
 11), raised from 0.05 to 0.1 for the novices' creeping drives of the default crowd mix
 (scores 0.06-0.07, session 13); gamma 0.98 for the timeouts (session 13: at gamma 0.9, a
-horizon of about 10 steps, the robot drove past goals and away from ones behind it); the
-action-rate term for the keyboard's full-left, full-right shimmy (session 16: by the rule set
-down before the seeds finished, it won 3 of 5 cluttered seeds, tied 1, and its median score
-was 99 against 96; see ``actor_rate_weight``). Session
-12 measured it without the last three (its pages' ``td3fd-warm-preact-n5q``); session 13's
+horizon of about 10 steps, the robot drove past goals and away from ones behind it). Session
+12 measured it without the last two (its pages' ``td3fd-warm-preact-n5q``); session 13's
 pages call this one ``td3fd-crowd-g98q10`` (``td3fd-crowd-g98`` in the corridor, whose
 demonstrations all score above 0.1, so the two thresholds keep the same episodes)."""
 
@@ -495,9 +493,8 @@ PRESETS: dict[str, Preset] = {
     "td3fd-crowd": Preset(
         "td3fd-crowd",
         "td3fd for keyboard players: 1,000 own steps before the first update, a pull that keeps "
-        "the actor off its bounds, 5-step returns, gamma 0.98, no demonstration episode "
-        "scoring below 0.1 (crashes, idling, creeping), and a penalty on the action's change "
-        "from the previous step's (the keyboard's shimmy)",
+        "the actor off its bounds, 5-step returns, gamma 0.98, and no demonstration episode "
+        "scoring below 0.1 (crashes, idling, creeping)",
         {**TD3_SWITCHES, **CROWD_SWITCHES},
     ),
 }
