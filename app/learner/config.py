@@ -246,6 +246,13 @@ class LearnerConfig:
     change under noise on the observation) did not stop the shimmy: it is smooth in the
     observation (the next turn is minus the previous one), and at a weight of 0.1 the actor
     settled on turning on the spot. 0 is the paper's method, which has none."""
+    actor_rate_turn_only: bool = False
+    """Apply ``actor_rate_weight`` to the turn ``w`` alone, leaving the speed free. Why: the
+    keyboard shimmy is in the turn (the speed keys do not alternate), and with both
+    components held to the previous step's action the corridor's actors drove at 0.6 of full
+    speed and timed out (session 16, seed 0: 15 of 20): a robot that starts at rest is held
+    there by the speed's share of the term. Off: the term covers both, as session 16
+    measured it."""
     demo_pretrain_updates: int = 0
     """Gradient steps on the demonstrations alone before the first self-play step (DQfD's
     pre-training phase). 0 is the paper's method, which has none; they cost no environment

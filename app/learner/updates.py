@@ -17,7 +17,7 @@ The step (REFERENCE.md sections 1 and 5):
   ``actor_preact_weight * mean|Q_1(s, a)| * mean |z|^2`` on the actor's pre-activation ``z``;
   plus, with ``actor_rate_weight`` > 0, ``actor_rate_weight * mean|Q_1(s, a)| * mean
   |pi(s) - a_prev(s)|^2``, ``a_prev`` the previous step's executed action that the
-  observation carries), and the target networks move by ``tau``. Both the critic's and
+  observation carries, over the turn alone with ``actor_rate_turn_only``), and the target networks move by ``tau``. Both the critic's and
   the actor's gradient are taken on the critic as it was before this step.
 - Priority ``p_i = delta_i^2 + lambda |grad_a Q_1(s_i, a_i)|^2 + eps`` plus ``eps_D`` for
   demonstrations, with ``delta`` the first critic's TD error.
@@ -163,12 +163,21 @@ def previous_action(obs: torch.Tensor) -> torch.Tensor:
     return obs[:, PREV_V : PREV_W + 1]
 
 
+def action_change(pi: torch.Tensor, obs: torch.Tensor, config: LearnerConfig) -> torch.Tensor:
+    """``pi(s) - a_prev(s)`` in the components the action-rate term covers (the turn alone
+    with ``actor_rate_turn_only``; the others are 0)."""
+    change = pi - previous_action(obs)
+    if config.actor_rate_turn_only:
+        change = change * torch.tensor([0.0, 1.0], dtype=change.dtype, device=change.device)
+    return change
+
+
 def rate_gradient(
     pi: torch.Tensor, obs: torch.Tensor, q: torch.Tensor, config: LearnerConfig
 ) -> torch.Tensor:
     """d/dpi of the action-rate term (see the module docstring)."""
     scale = config.actor_rate_weight * q.abs().mean() * 2.0 / pi.shape[0]
-    return (pi - previous_action(obs)) * scale
+    return action_change(pi, obs, config) * scale
 
 
 def _mean_where(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -247,7 +256,7 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
                 actor_loss = actor_loss + scale * z.square().sum(-1).mean()
             if cfg.actor_rate_weight > 0:
                 scale = cfg.actor_rate_weight * qs[0].detach().abs().mean()
-                change = pi - previous_action(batch.obs)
+                change = action_change(pi, batch.obs, cfg)
                 actor_loss = actor_loss + scale * change.square().sum(-1).mean()
             if cfg.bc_weight > 0:
                 q, keep = qs[0].detach(), bc_keep(batch, qs[0].detach(), q_pi.detach(), cfg)

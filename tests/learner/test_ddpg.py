@@ -306,6 +306,22 @@ def test_action_rate_step_equals_the_autograd_loss_step():
     assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
 
 
+def test_turn_only_action_rate_leaves_the_speed_free():
+    """With ``actor_rate_turn_only`` the term holds the turn to the previous one and leaves
+    the speed to the critic alone."""
+    cfg = TINY.replace(actor_lr=1e-2, actor_rate_weight=0.5, actor_rate_turn_only=True)
+    agent, reference = agent_and_reference(cfg)
+    batch = random_batch()
+    critic, actor = reference.critic, reference.actor
+    with torch.no_grad():
+        q = critic(batch.obs, batch.actions)
+    agent.update(batch)
+    pi = actor(batch.obs)
+    change = (pi[:, 1] - batch.obs[:, PREV_W]).square().mean()
+    loss = -critic(batch.obs, pi).mean() + 0.5 * q.abs().mean() * change
+    assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
+
+
 def test_behaviour_cloning_without_kept_rows_adds_nothing():
     from app.learner.updates import bc_gradient
 
