@@ -290,10 +290,12 @@ def test_behaviour_cloning_step_equals_the_autograd_loss_step(q_filter):
     assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
 
 
-def test_action_rate_step_equals_the_autograd_loss_step():
+@pytest.mark.parametrize("turn_only", [False, True], ids=["both", "turn_only"])
+def test_action_rate_step_equals_the_autograd_loss_step(turn_only):
     """The action-rate term written out: the actor's action against the previous action that
-    each observation carries."""
-    cfg = TINY.replace(actor_lr=1e-2, actor_rate_weight=0.5)
+    each observation carries, over both components or (``actor_rate_turn_only``) the turn
+    alone, the speed left to the critic."""
+    cfg = TINY.replace(actor_lr=1e-2, actor_rate_weight=0.5, actor_rate_turn_only=turn_only)
     agent, reference = agent_and_reference(cfg)
     batch = random_batch()
     critic, actor = reference.critic, reference.actor
@@ -301,23 +303,8 @@ def test_action_rate_step_equals_the_autograd_loss_step():
         q = critic(batch.obs, batch.actions)
     agent.update(batch)
     pi = actor(batch.obs)
-    change = (pi - batch.obs[:, [PREV_V, PREV_W]]).square().sum(-1).mean()
-    loss = -critic(batch.obs, pi).mean() + 0.5 * q.abs().mean() * change
-    assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
-
-
-def test_turn_only_action_rate_leaves_the_speed_free():
-    """With ``actor_rate_turn_only`` the term holds the turn to the previous one and leaves
-    the speed to the critic alone."""
-    cfg = TINY.replace(actor_lr=1e-2, actor_rate_weight=0.5, actor_rate_turn_only=True)
-    agent, reference = agent_and_reference(cfg)
-    batch = random_batch()
-    critic, actor = reference.critic, reference.actor
-    with torch.no_grad():
-        q = critic(batch.obs, batch.actions)
-    agent.update(batch)
-    pi = actor(batch.obs)
-    change = (pi[:, 1] - batch.obs[:, PREV_W]).square().mean()
+    covered = [PREV_W] if turn_only else [PREV_V, PREV_W]
+    change = (pi[:, [c - PREV_V for c in covered]] - batch.obs[:, covered]).square().sum(-1).mean()
     loss = -critic(batch.obs, pi).mean() + 0.5 * q.abs().mean() * change
     assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
 
