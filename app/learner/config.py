@@ -241,8 +241,9 @@ class LearnerConfig:
     of 5 against 3, which met the rule set down before those seeds finished. But in the
     corridor (session 16, a recording whose players arrived once in 4 missions) it lost both
     seeds run: 17/2 and 40/1 against 60/6 and 67/3 (its seed-0 actor drove at 0.6 of full
-    speed and timed out in 15 of 20), so ``td3fd-crowd`` does not take it: a preset that
-    wins in one world and loses in the other would be tuned to the world. CAPS's spatial term (the action's
+    speed and timed out in 15 of 20), so ``td3fd-crowd`` does not take it over both
+    components: a preset that wins in one world and loses in the other would be tuned to the
+    world. It takes it on the turn alone (``actor_rate_turn_only``, session 17). CAPS's spatial term (the action's
     change under noise on the observation) did not stop the shimmy: it is smooth in the
     observation (the next turn is minus the previous one), and at a weight of 0.1 the actor
     settled on turning on the spot. 0 is the paper's method, which has none."""
@@ -251,8 +252,12 @@ class LearnerConfig:
     keyboard shimmy is in the turn (the speed keys do not alternate), and with both
     components held to the previous step's action the corridor's actors drove at 0.6 of full
     speed and timed out (session 16, seed 0: 15 of 20): a robot that starts at rest is held
-    there by the speed's share of the term. Off: the term covers both, as session 16
-    measured it."""
+    there by the speed's share of the term. Session 17 (1,001 expert keyboard steps, at
+    0.05): in the corridor it served 92/0, 73/0, 35/0 and 76/0 (arrivals/collisions in 100)
+    against ``td3fd-crowd``'s 66/0, 64/1, 67/0 and 55/0, seed 0 arriving in all 20 of its
+    evaluation missions; in the cluttered world 97/1 against 85/0 (seed 0), with a mean |dw|
+    of 0.01 against 1.73. So ``td3fd-crowd`` takes it. Off: the term covers both, as session
+    16 measured it."""
     demo_pretrain_updates: int = 0
     """Gradient steps on the demonstrations alone before the first self-play step (DQfD's
     pre-training phase). 0 is the paper's method, which has none; they cost no environment
@@ -462,6 +467,8 @@ CROWD_SWITCHES = {
     "n_step": 5,
     "demo_quality_min": 0.1,
     "gamma": 0.98,
+    "actor_rate_weight": 0.05,
+    "actor_rate_turn_only": True,
 }
 """What ``td3fd-crowd`` adds to ``td3fd``, each for a failure measured with keyboard players'
 demonstrations (docs/results/README.md): the warm-up for the early collapse on
@@ -470,8 +477,11 @@ the keyboard's bounds, where ``ddpgfd`` stands still (session 12); 5-step return
 corridor (sessions 10-11); the minimum quality for an episode stuck beside a wall (session
 11), raised from 0.05 to 0.1 for the novices' creeping drives of the default crowd mix
 (scores 0.06-0.07, session 13); gamma 0.98 for the timeouts (session 13: at gamma 0.9, a
-horizon of about 10 steps, the robot drove past goals and away from ones behind it). Session
-12 measured it without the last two (its pages' ``td3fd-warm-preact-n5q``); session 13's
+horizon of about 10 steps, the robot drove past goals and away from ones behind it); the
+action-rate term on the turn for the keyboard's full-left, full-right shimmy (session 17, by
+the rule set down before the seeds finished: corridor scores 92, 73, 35, 76 against 66, 59,
+67, 55; cluttered seed 0 97/1 against 85/0; see ``actor_rate_turn_only``). Session
+12 measured it without the last three (its pages' ``td3fd-warm-preact-n5q``); session 13's
 pages call this one ``td3fd-crowd-g98q10`` (``td3fd-crowd-g98`` in the corridor, whose
 demonstrations all score above 0.1, so the two thresholds keep the same episodes)."""
 
@@ -500,8 +510,9 @@ PRESETS: dict[str, Preset] = {
     "td3fd-crowd": Preset(
         "td3fd-crowd",
         "td3fd for keyboard players: 1,000 own steps before the first update, a pull that keeps "
-        "the actor off its bounds, 5-step returns, gamma 0.98, and no demonstration episode "
-        "scoring below 0.1 (crashes, idling, creeping)",
+        "the actor off its bounds, 5-step returns, gamma 0.98, no demonstration episode "
+        "scoring below 0.1 (crashes, idling, creeping), and a penalty on the turn's change "
+        "from the previous step's (the keyboard's shimmy)",
         {**TD3_SWITCHES, **CROWD_SWITCHES},
     ),
 }
@@ -515,8 +526,9 @@ DEFAULT_PRESET_REASON = (
     "quick mode) it drove in every seed of both worlds, where ddpgfd's served actor arrived in "
     "0-3 of 100 missions in 7 of 10 seeds; session 13 added gamma 0.98 and a quality minimum "
     "of 0.1, which beat session 12's version of it in the corridor (expert players) and with "
-    "the default crowd mix (cluttered) on most paired seeds; against ddpg the 95% intervals "
-    "overlap"
+    "the default crowd mix (cluttered) on most paired seeds; session 17 added a penalty on the "
+    "turn's change, which beat the version before it on 3 of 4 corridor seeds and the one "
+    "cluttered seed run; against ddpg the 95% intervals overlap"
 )
 
 
