@@ -255,8 +255,8 @@ class LearnerConfig:
     there by the speed's share of the term. Session 17 (1,001 expert keyboard steps, at
     0.05): in the corridor it served 92/0, 73/0, 35/0 and 76/0 (arrivals/collisions in 100)
     against ``td3fd-crowd``'s 66/0, 64/1, 67/0 and 55/0, seed 0 arriving in all 20 of its
-    evaluation missions; in the cluttered world 97/1 against 85/0 (seed 0), with a mean |dw|
-    of 0.01 against 1.73. So ``td3fd-crowd`` takes it. Off: the term covers both, as session
+    evaluation missions; in the cluttered world 97/1 and 99/1 against 85/0 and 96/4 (seeds 0-1),
+    with a mean |dw| of 0.01-0.03 against 0.23-1.73 at the last evaluation. So ``td3fd-crowd`` takes it. Off: the term covers both, as session
     16 measured it."""
     demo_pretrain_updates: int = 0
     """Gradient steps on the demonstrations alone before the first self-play step (DQfD's
@@ -480,7 +480,7 @@ corridor (sessions 10-11); the minimum quality for an episode stuck beside a wal
 horizon of about 10 steps, the robot drove past goals and away from ones behind it); the
 action-rate term on the turn for the keyboard's full-left, full-right shimmy (session 17, by
 the rule set down before the seeds finished: corridor scores 92, 73, 35, 76 against 66, 59,
-67, 55; cluttered seed 0 97/1 against 85/0; see ``actor_rate_turn_only``). Session
+67, 55; cluttered 97/1 and 99/1 against 85/0 and 96/4; see ``actor_rate_turn_only``). Session
 12 measured it without the last three (its pages' ``td3fd-warm-preact-n5q``); session 13's
 pages call this one ``td3fd-crowd-g98q10`` (``td3fd-crowd-g98`` in the corridor, whose
 demonstrations all score above 0.1, so the two thresholds keep the same episodes)."""
@@ -527,8 +527,8 @@ DEFAULT_PRESET_REASON = (
     "0-3 of 100 missions in 7 of 10 seeds; session 13 added gamma 0.98 and a quality minimum "
     "of 0.1, which beat session 12's version of it in the corridor (expert players) and with "
     "the default crowd mix (cluttered) on most paired seeds; session 17 added a penalty on the "
-    "turn's change, which beat the version before it on 3 of 4 corridor seeds and the one "
-    "cluttered seed run; against ddpg the 95% intervals overlap"
+    "turn's change, which beat the version before it on 3 of 4 corridor seeds and both "
+    "cluttered seeds run; against ddpg the 95% intervals overlap"
 )
 
 
