@@ -243,21 +243,22 @@ class LearnerConfig:
     seeds run: 17/2 and 40/1 against 60/6 and 67/3 (its seed-0 actor drove at 0.6 of full
     speed and timed out in 15 of 20), so ``td3fd-crowd`` does not take it over both
     components: a preset that wins in one world and loses in the other would be tuned to the
-    world. It takes it on the turn alone (``actor_rate_turn_only``, session 17). CAPS's spatial term (the action's
-    change under noise on the observation) did not stop the shimmy: it is smooth in the
-    observation (the next turn is minus the previous one), and at a weight of 0.1 the actor
-    settled on turning on the spot. 0 is the paper's method, which has none."""
+    world. It takes it on the turn alone (``actor_rate_turn_only``, session 17). CAPS's
+    spatial term (the action's change under noise on the observation) did not stop the
+    shimmy: it is smooth in the observation (the next turn is minus the previous one), and
+    at a weight of 0.1 the actor settled on turning on the spot. 0 is the paper's method,
+    which has none."""
     actor_rate_turn_only: bool = False
     """Apply ``actor_rate_weight`` to the turn ``w`` alone, leaving the speed free. Why: the
     keyboard shimmy is in the turn (the speed keys do not alternate), and with both
     components held to the previous step's action the corridor's actors drove at 0.6 of full
-    speed and timed out (session 16, seed 0: 15 of 20): a robot that starts at rest is held
-    there by the speed's share of the term. Session 17 (1,001 expert keyboard steps, at
-    0.05): in the corridor it served 92/0, 73/0, 35/0 and 76/0 (arrivals/collisions in 100)
-    against ``td3fd-crowd``'s 66/0, 64/1, 67/0 and 55/0, seed 0 arriving in all 20 of its
-    evaluation missions; in the cluttered world 97/1 and 99/1 against 85/0 and 96/4 (seeds 0-1),
-    with a mean |dw| of 0.01-0.03 against 0.23-1.73 at the last evaluation. So ``td3fd-crowd`` takes it. Off: the term covers both, as session
-    16 measured it."""
+    speed and timed out (session 16, seed 0: 15 of 20). Session 17 (1,001 expert keyboard
+    steps, at 0.05): in the corridor it served 92/0, 73/0, 35/0 and 76/0 (arrivals/collisions
+    in 100) against ``td3fd-crowd``'s 66/0, 64/1, 67/0 and 55/0, seed 0 arriving in all 20 of
+    its evaluation missions, at 0.75-0.82 of full speed on its arrivals; in the cluttered
+    world 97/1 and 99/1 against 85/0 and 96/4 (seeds 0-1), with a mean |dw| of 0.01-0.03
+    against 0.23-1.73 at the last evaluation. So ``td3fd-crowd`` takes it. Off: the term
+    covers both components, as session 16 measured it."""
     demo_pretrain_updates: int = 0
     """Gradient steps on the demonstrations alone before the first self-play step (DQfD's
     pre-training phase). 0 is the paper's method, which has none; they cost no environment

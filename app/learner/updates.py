@@ -17,8 +17,9 @@ The step (REFERENCE.md sections 1 and 5):
   ``actor_preact_weight * mean|Q_1(s, a)| * mean |z|^2`` on the actor's pre-activation ``z``;
   plus, with ``actor_rate_weight`` > 0, ``actor_rate_weight * mean|Q_1(s, a)| * mean
   |pi(s) - a_prev(s)|^2``, ``a_prev`` the previous step's executed action that the
-  observation carries, over the turn alone with ``actor_rate_turn_only``), and the target networks move by ``tau``. Both the critic's and
-  the actor's gradient are taken on the critic as it was before this step.
+  observation carries, over the turn alone with ``actor_rate_turn_only``), and the target
+  networks move by ``tau``. Both the critic's and the actor's gradient are taken on the
+  critic as it was before this step.
 - Priority ``p_i = delta_i^2 + lambda |grad_a Q_1(s_i, a_i)|^2 + eps`` plus ``eps_D`` for
   demonstrations, with ``delta`` the first critic's TD error.
 
