@@ -169,7 +169,7 @@ def action_change(pi: torch.Tensor, obs: torch.Tensor, config: LearnerConfig) ->
     with ``actor_rate_turn_only``; the others are 0)."""
     change = pi - previous_action(obs)
     if config.actor_rate_turn_only:
-        change = change * torch.tensor([0.0, 1.0], dtype=change.dtype, device=change.device)
+        change[:, 0] = 0.0  # the speed (component 0) is left to the critic
     return change
 
 
