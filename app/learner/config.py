@@ -224,15 +224,6 @@ class LearnerConfig:
     speed, copied from a demonstrator at full speed: docs/results/), where the sigmoid is flat
     and the actor can hardly learn to slow down near an obstacle; the term keeps ``z`` where
     the heads still have a slope. 0 is the paper's method, which has none."""
-    actor_preact_margin: float = 0.0
-    """With ``actor_preact_weight``, the pull acts only on the part of ``|z|`` beyond this
-    (the term becomes ``|z - clip(z, +-margin)|^2``): it then guards the bounds without pulling
-    the speed towards the middle of its range. 0 pulls every ``z`` towards 0 (sigmoid 0.5).
-    Why: in the corridor the crowd preset's actors arrived at 0.75-0.82 of full speed and timed
-    out about 1 m short on the longest missions (session 17, ``scripts/timeouts``). By the
-    reward's scale (an estimate, not a measurement) the whole ``|z|^2`` pull balances the
-    critic's slope near a speed of 0.9; at a margin of 3 (sigmoid 0.95) the head keeps a fifth
-    of its largest slope."""
     actor_rate_weight: float = 0.0
     """Weight of an action-rate term ``|pi(s) - a_prev|^2`` in the actor's loss, ``a_prev``
     the action executed on the step before, which the observation carries (``prev_v``,
@@ -366,7 +357,6 @@ class LearnerConfig:
             "per_eps_demo",
             "bc_weight",
             "actor_preact_weight",
-            "actor_preact_margin",
             "actor_rate_weight",
             "critic_huber_delta",
             "demo_pretrain_updates",

@@ -14,8 +14,7 @@ The step (REFERENCE.md sections 1 and 5):
   ``bc_weight`` > 0, ``bc_weight * mean|Q_1(s, a)| * mean over kept demonstration rows of
   |pi(s) - a|^2``; a row is kept when it is a demonstration and, with ``bc_q_filter``, when
   ``Q_1(s, a) > Q_1(s, pi(s))``; plus, with ``actor_preact_weight`` > 0,
-  ``actor_preact_weight * mean|Q_1(s, a)| * mean |z|^2`` on the actor's pre-activation ``z``
-  (on ``z - clip(z, +-actor_preact_margin)``, its part beyond the margin, when that is set);
+  ``actor_preact_weight * mean|Q_1(s, a)| * mean |z|^2`` on the actor's pre-activation ``z``;
   plus, with ``actor_rate_weight`` > 0, ``actor_rate_weight * mean|Q_1(s, a)| * mean
   |pi(s) - a_prev(s)|^2``, ``a_prev`` the previous step's executed action that the
   observation carries, over the turn alone with ``actor_rate_turn_only``), and the target
@@ -154,17 +153,9 @@ def bc_gradient(
     return (pi - batch.actions) * (keep.unsqueeze(-1) * scale)
 
 
-def preact_excess(z: torch.Tensor, config: LearnerConfig) -> torch.Tensor:
-    """The part of the pre-activation the term pulls on: ``z``, or beyond the margin."""
-    margin = config.actor_preact_margin
-    return z - z.clamp(-margin, margin) if margin > 0 else z
-
-
 def preact_gradient(z: torch.Tensor, q: torch.Tensor, config: LearnerConfig) -> torch.Tensor:
     """d/dz of the pre-activation term (see the module docstring)."""
-    return preact_excess(z, config) * (
-        config.actor_preact_weight * q.abs().mean() * 2.0 / z.shape[0]
-    )
+    return z * (config.actor_preact_weight * q.abs().mean() * 2.0 / z.shape[0])
 
 
 def previous_action(obs: torch.Tensor) -> torch.Tensor:
@@ -263,7 +254,7 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
             actor_loss = -q_pi.mean()
             if cfg.actor_preact_weight > 0:
                 scale = cfg.actor_preact_weight * qs[0].detach().abs().mean()
-                actor_loss = actor_loss + scale * preact_excess(z, cfg).square().sum(-1).mean()
+                actor_loss = actor_loss + scale * z.square().sum(-1).mean()
             if cfg.actor_rate_weight > 0:
                 scale = cfg.actor_rate_weight * qs[0].detach().abs().mean()
                 change = action_change(pi, batch.obs, cfg)

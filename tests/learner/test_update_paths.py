@@ -38,10 +38,8 @@ def assert_same_networks(a: DDPGAgent, b: DDPGAgent) -> None:
     [{}, {"bc_weight": 0.4}, {"actor_preact_weight": 0.01}, {"crash_bootstrap_penalty": -1.0, "n_step": 1},
      {"n_step": 3}, {"critic_huber_delta": 0.5}, {"heading_input": "sincos"},
      {"actor_rate_weight": 0.05, "actor_preact_weight": 0.01, "bc_weight": 0.4},
-     {"actor_rate_weight": 0.05, "actor_rate_turn_only": True},
-     {"actor_preact_weight": 0.01, "actor_preact_margin": 0.05}],
-    ids=["", "bc", "preact", "crash", "n_step", "huber", "sincos", "rate", "rate_turn",
-         "preact_margin"],
+     {"actor_rate_weight": 0.05, "actor_rate_turn_only": True}],
+    ids=["", "bc", "preact", "crash", "n_step", "huber", "sincos", "rate", "rate_turn"],
 )  # fmt: skip
 def test_fast_path_equals_autograd_for_every_preset(preset, terms):
     """Three steps (an actor step, a critic-only step under policy_delay 2, an actor step):
@@ -191,29 +189,6 @@ def test_the_preactivation_term_pulls_a_saturated_actor_off_its_bounds(fast_path
 
     assert speed_preactivation(0.0) > 7.5
     assert speed_preactivation(1.0) < 4.0
-
-
-@pytest.mark.parametrize("fast_path", [True, False], ids=["fast", "autograd"])
-def test_the_preactivation_margin_leaves_the_speed_inside_it_alone(fast_path):
-    """``actor_preact_margin``: a speed head at z = 2 (sigmoid 0.88) is pulled towards 0 by
-    the whole term, and not at all when the margin is 3; beyond the margin it still pulls."""
-
-    def speed_preactivation(start: float, margin: float) -> float:
-        small = {**SMALL, "actor_lr": 1e-3}
-        cfg = preset_config(
-            "ddpg", **small, fast_path=fast_path, actor_preact_weight=1.0,
-            actor_preact_margin=margin,
-        )  # fmt: skip
-        agent = DDPGAgent(cfg, seed=0)
-        with torch.no_grad():
-            agent.actor.body[-1].bias[0] = start
-        for i in range(60):
-            agent.update(random_batch(seed=i))
-        return agent.actor.preact(random_batch(seed=99).obs)[:, 0].mean().item()
-
-    assert speed_preactivation(2.0, margin=0.0) < 0.5
-    assert speed_preactivation(2.0, margin=3.0) > 1.8
-    assert speed_preactivation(8.0, margin=3.0) < 4.0
 
 
 def test_a_normalised_critic_takes_the_autograd_path_and_learns():
