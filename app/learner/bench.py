@@ -1,6 +1,6 @@
 """``navcoach bench learner``: gradient updates/s and prioritized-replay throughput.
 
-(About 410 lines because each measured path sits beside its plain-PyTorch baseline here, so a
+(About 480 lines because each measured path sits beside its plain-PyTorch baseline here, so a
 reader checks that the two do the same work on one screen.)
 
 Each figure is measured beside its baseline in the same run, on the same data:
@@ -16,6 +16,8 @@ Each figure is measured beside its baseline in the same run, on the same data:
   hardware);
 - PER sample + priority update at capacity 1,000,000 in transitions/s, against the released
   code's approach (``np.random.choice`` over the renormalised ``p^alpha`` array).
+Beside the rates, the products' operation counts of both updates (:func:`product_flops`) say how
+much of a speed-up comes from multiplying less.
 """
 
 from __future__ import annotations
@@ -279,6 +281,31 @@ def bench_updates(
     }
 
 
+def product_flops(batch_size: int, hidden: int = 500) -> dict[str, int]:
+    """Floating-point operations in the matrix products (``torch.utils.flop_counter``) of one
+    DDPG update and one two-step TD3 cycle, navcoach's and the plain baseline's, on the same
+    networks and batch: what the hand-written passes leave out, and so the speed-up that
+    fewer products alone allow (the rest of a measured one is overhead)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    batch = _random_batch(batch_size, np.random.default_rng(0))
+    agent = DDPGAgent(LearnerConfig(hidden=hidden, batch_size=batch_size), seed=0)
+    td3 = DDPGAgent(preset_config("td3fd", hidden=hidden, batch_size=batch_size), seed=0)
+    updates = {
+        "navcoach": (agent.update, 1),
+        "plain": (Baseline(agent, with_priorities=False).update, 1),
+        "td3fd": (td3.update, 2),
+        "plain_td3": (Baseline(td3, with_priorities=False).update, 2),
+    }
+    flops = {}
+    for name, (update, calls) in updates.items():
+        with FlopCounterMode(display=False) as counter:
+            for _ in range(calls):
+                update(batch)
+        flops[name] = counter.get_total_flops()
+    return flops
+
+
 def _filled_buffer(capacity: int, seed: int = 0) -> ReplayBuffer:
     rng = np.random.default_rng(seed)
     buf = ReplayBuffer(capacity, alpha=0.3, eps_demo=0.4, seed=seed)
@@ -386,6 +413,27 @@ def _report(args: argparse.Namespace, seconds: float, rounds: int) -> str:
             f"| {_ratio(r, 'td3fd_autograd', 'plain_td3')} | {_cell(r, 'td3fd_layer_norm')} "
             f"| {_ratio(r, 'td3fd_layer_norm', 'plain_td3')} |"
         )
+    lines += [
+        "",
+        "Floating-point operations in the matrix products (counted by "
+        "`torch.utils.flop_counter`), per update (DDPG) and per two-step cycle (TD3), in "
+        "GFLOP: the plain update's over navcoach's is the speed-up that fewer products alone "
+        "allow; the rest of a measured speed-up is overhead (autograd's bookkeeping, the "
+        "optimiser, elementwise kernels), which weighs less as the batch grows:",
+        "",
+        "| update | batch | navcoach | plain | plain / navcoach |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for bs in args.learner_batches:
+        f = product_flops(bs)
+        for name, ours, plain in (
+            ("DDPG", "navcoach", "plain"),
+            ("TD3 (`td3fd`)", "td3fd", "plain_td3"),
+        ):
+            lines.append(
+                f"| {name} | {bs} | {f[ours] / 1e9:.2f} | {f[plain] / 1e9:.2f} "
+                f"| {f[plain] / f[ours]:.2f}x |"
+            )
     lines += [
         "",
         "With `update_precision=bfloat16` (the large products' factors rounded to bfloat16, "

@@ -57,8 +57,22 @@ def test_update_bench_times_every_variant():
     assert all(rate.cpu > 0 for rate in r.values())
 
 
+def test_the_fast_paths_multiply_less_than_the_plain_updates():
+    """The hand-written passes skip the critic's weight gradients in the actor's step and
+    reuse the state's share of the critic: fewer product operations, counted, not assumed."""
+    f = bench.product_flops(8, hidden=16)
+    assert 0 < f["navcoach"] < f["plain"]
+    assert 0 < f["td3fd"] < f["plain_td3"]
+    assert f["plain_td3"] > f["plain"]  # twin critics and two updates per cycle
+
+
 def test_report_has_a_table_with_targets(monkeypatch):
     monkeypatch.setattr(bench, "QUICK_CAPACITY", 10_000)
+    monkeypatch.setattr(
+        bench,
+        "product_flops",
+        lambda bs: {"navcoach": 2e9, "plain": 3e9, "td3fd": 4e9, "plain_td3": 5e9},
+    )
     monkeypatch.setattr(
         bench,
         "bench_updates",
@@ -85,4 +99,6 @@ def test_report_has_a_table_with_targets(monkeypatch):
         "| 32 | 13.0 (12.0) | 9.0 (8.0) | 10.0 (9.0) | 1.30x | met | 0.90x | 7.0 (6.0) | 0.70x |"
         in text
     )
+    assert "| DDPG | 32 | 2.00 | 3.00 | 1.50x |" in text
+    assert "| TD3 (`td3fd`) | 32 | 4.00 | 5.00 | 1.25x |" in text
     assert "released code" in text
