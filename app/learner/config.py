@@ -116,6 +116,17 @@ class LearnerConfig:
     far Q can grow away from the data (Ball et al. 2023, RLPD, which mixes offline and online
     data as DDPGfD does). The update then takes the autograd path (``fast_path`` does not
     cover it). Off is the paper's critic."""
+    actor_previous_action: bool = True
+    """Whether the actor sees the previous step's action (observation entries ``prev_v``,
+    ``prev_w``); the critic always does. Off, the actor takes them as 0 (zeroed inside the
+    network, so the stored layout and every saved model keep their 28 entries). Why: with the
+    action-rate term (``actor_rate_weight``) the cheapest way to keep ``|pi(s) - a_prev|``
+    small is to copy ``prev_w`` from the input, and a copied turn circles. Session 18, corridor,
+    3,006 expert keyboard steps: the slope of the actor's turn in its input ``prev_w`` was 0.88
+    on the seed whose actor circled in every evaluation mission (seed 1) and 0.57 on the
+    seed that arrived (seed 0), against 0.02-0.06 for ddpg (``scripts/prev-action-slope``).
+    The keyboard's shimmy is the same input read the other way (turn = -prev_w, session 15).
+    On is the paper's actor."""
     heading_input: str = "angle"
     """How the networks see the goal's heading (observation entry 25, the angle / pi):
     'angle' takes it as it is; 'sincos' replaces it with sin and cos of the angle (29 inputs,

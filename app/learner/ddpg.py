@@ -51,7 +51,11 @@ class DDPGAgent:
                 stacklevel=2,
             )
         torch.manual_seed(seed)
-        self.actor = Actor(config.hidden, heading_input=config.heading_input).to(self.device)
+        self.actor = Actor(
+            config.hidden,
+            heading_input=config.heading_input,
+            previous_action=config.actor_previous_action,
+        ).to(self.device)
         self.critics = [
             Critic(
                 config.hidden,

@@ -12,24 +12,32 @@ import math
 import torch
 from torch import nn
 
-from app.game.layout import ACT_DIM, ACTION_HIGH, ACTION_LOW, GOAL_HEADING, OBS_DIM
+from app.game.layout import ACT_DIM, ACTION_HIGH, ACTION_LOW, GOAL_HEADING, OBS_DIM, PREV_V, PREV_W
 from app.learner.config import HEADING_INPUTS
 
 
 class ObservationInput(nn.Module):
     """The stored observation as the networks take it (``LearnerConfig.heading_input``):
-    as it is, or with the goal's heading angle replaced by its sine and cosine. It is part
-    of each network, so checkpoints, exports and "watch the AI" feed it the stored layout."""
+    as it is, or with the goal's heading angle replaced by its sine and cosine; without
+    ``previous_action`` (``LearnerConfig.actor_previous_action``), with the previous step's
+    action zeroed. It is part of each network, so checkpoints, exports and "watch the AI"
+    feed it the stored layout."""
 
-    def __init__(self, heading: str = "angle"):
+    def __init__(self, heading: str = "angle", previous_action: bool = True):
         super().__init__()
         if heading not in HEADING_INPUTS:
             raise ValueError(f"heading input must be one of {HEADING_INPUTS}, got {heading!r}")
         self.heading = heading
+        self.previous_action = previous_action
         self.dim = OBS_DIM + (heading == "sincos")
         self.at = GOAL_HEADING  # an attribute, which TorchScript (the export) can read
+        keep = torch.ones(OBS_DIM)
+        keep[PREV_V : PREV_W + 1] = 0.0
+        self.register_buffer("keep", keep, persistent=False)  # not in state dicts: derived
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if not self.previous_action:
+            obs = obs * self.keep
         if self.heading == "angle":
             return obs
         i = self.at
@@ -41,13 +49,19 @@ class ObservationInput(nn.Module):
 class Actor(nn.Module):
     """obs -> input -> 3 x Dense(hidden, ReLU) -> [sigmoid(v), tanh(w)]."""
 
-    def __init__(self, hidden: int = 500, act_dim: int = ACT_DIM, heading_input: str = "angle"):
+    def __init__(
+        self,
+        hidden: int = 500,
+        act_dim: int = ACT_DIM,
+        heading_input: str = "angle",
+        previous_action: bool = True,
+    ):
         super().__init__()
         if act_dim != 2:
             raise ValueError(
                 f"the actor's heads are [sigmoid v, tanh w]; act_dim must be 2, got {act_dim}"
             )
-        self.input = ObservationInput(heading_input)
+        self.input = ObservationInput(heading_input, previous_action)
         self.body = nn.Sequential(
             nn.Linear(self.input.dim, hidden),
             nn.ReLU(inplace=True),

@@ -29,6 +29,7 @@ def model_card(
     *,
     hidden: int,
     heading_input: str = "angle",
+    previous_action: bool = True,
     world: str,
     steps: int,
     run_id: int | None,
@@ -49,6 +50,7 @@ def model_card(
         },
         "hidden": hidden,
         "heading_input": heading_input,
+        "previous_action": previous_action,
         "world": world,
         "steps": steps,
         "run_id": run_id,
@@ -97,8 +99,9 @@ def load_policy(path: str | Path) -> Policy:
             f"this code has {describe()['version']!r}"
         )
     hidden, heading = int(card["hidden"]), card.get("heading_input", "angle")  # older: angle
+    previous_action = bool(card.get("previous_action", True))  # older cards: it saw it
     try:
-        actor = Actor(hidden, heading_input=heading)
+        actor = Actor(hidden, heading_input=heading, previous_action=previous_action)
     except ValueError:  # ObservationInput knows the choices
         raise PolicyError(f"{path} has an unknown heading input {heading!r}") from None
     actor.load_state_dict(data["state_dict"])

@@ -463,6 +463,7 @@ class Trainer:
         card = model_card(
             hidden=self.config.hidden,
             heading_input=self.config.heading_input,
+            previous_action=self.config.actor_previous_action,
             world=self.world,
             steps=self.env_steps,
             run_id=self.run_id,

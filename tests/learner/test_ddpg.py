@@ -61,6 +61,22 @@ def test_the_sincos_heading_input_is_continuous_behind_the_robot_and_the_angle_i
         ObservationInput("polar")
 
 
+def test_an_actor_blind_to_the_previous_action_ignores_it_and_the_critic_still_sees_it():
+    """``actor_previous_action=False``: changing prev_v and prev_w moves the critic's Q but
+    not the actor's action, and the saved weights keep the stored layout's shape."""
+    agent = DDPGAgent(LearnerConfig(hidden=16, actor_previous_action=False), seed=0)
+    obs = torch.rand(4, 28)
+    other = obs.clone()
+    other[:, PREV_V : PREV_W + 1] = torch.rand(4, 2)
+    assert torch.equal(agent.actor(obs), agent.actor(other))
+    action = torch.rand(4, 2)
+    assert not torch.equal(agent.critic(obs, action), agent.critic(other, action))
+    assert agent.actor.body[0].in_features == 28
+    assert "input.keep" not in agent.actor.state_dict()  # derived, so older files still load
+    seeing = DDPGAgent(LearnerConfig(hidden=16), seed=0)
+    assert not torch.equal(seeing.actor(obs), seeing.actor(other))
+
+
 def test_target_stops_at_terminated_and_bootstraps_through_truncated():
     """A time-limit transition (truncated, not terminated) must bootstrap; a real end not."""
     buf = ReplayBuffer(4, alpha=0.0)

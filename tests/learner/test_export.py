@@ -15,14 +15,17 @@ from app.learner.networks import Actor
 from app.learner.policy import PolicyError, load_policy, model_card, save_actor
 
 
-@pytest.fixture(params=["angle", "sincos"])
+@pytest.fixture(params=[("angle", True), ("sincos", True), ("angle", False)])
 def actor_file(tmp_path, request):
-    """An actor file for each heading input: the sin/cos one must export and load alike."""
+    """An actor file for each heading input, and one blind to the previous action: each must
+    export and load alike."""
+    heading, previous_action = request.param
     torch.manual_seed(0)
-    actor = Actor(32, heading_input=request.param)
+    actor = Actor(32, heading_input=heading, previous_action=previous_action)
     card = model_card(
         hidden=32,
-        heading_input=request.param,
+        heading_input=heading,
+        previous_action=previous_action,
         world="cluttered",
         steps=1234,
         run_id=7,
@@ -67,6 +70,7 @@ def test_a_card_without_heading_input_loads_as_the_angle_and_an_unknown_one_is_r
     old = {k: v for k, v in card.items() if k != "heading_input"}  # a file from before it
     save_actor(tmp_path / "old.pt", Actor(8), old)
     assert load_policy(tmp_path / "old.pt").actor.input.heading == "angle"
+    assert load_policy(tmp_path / "old.pt").actor.input.previous_action  # older: it saw it
     save_actor(tmp_path / "bad.pt", Actor(8), {**card, "heading_input": "polar"})
     with pytest.raises(PolicyError, match="unknown heading input 'polar'"):
         load_policy(tmp_path / "bad.pt")

@@ -32,7 +32,8 @@ def test_missions_of_the_served_checkpoint_and_their_plot(tmp_path):
     assert all(0.0 <= float(row[5]) <= 1.0 for row in rows)  # mean commanded speed
     assert all(0.0 <= float(row[9]) <= 1.0 for row in rows)  # share of reversed turns
     header = next(line for line in done.stdout.splitlines() if line.startswith("seed"))
-    assert header.split()[9] == "flips"
+    assert header.split()[9] == "flips" and header.split()[11] == "w_copy"
+    assert all(-1.5 <= float(row[11]) <= 1.5 for row in rows)  # a slope of a turn in [-1, 1]
     assert figure.stat().st_size > 10_000
     assert turns.stat().st_size > 10_000
 

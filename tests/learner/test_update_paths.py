@@ -38,8 +38,10 @@ def assert_same_networks(a: DDPGAgent, b: DDPGAgent) -> None:
     [{}, {"bc_weight": 0.4}, {"actor_preact_weight": 0.01}, {"crash_bootstrap_penalty": -1.0, "n_step": 1},
      {"n_step": 3}, {"critic_huber_delta": 0.5}, {"heading_input": "sincos"},
      {"actor_rate_weight": 0.05, "actor_preact_weight": 0.01, "bc_weight": 0.4},
-     {"actor_rate_weight": 0.05, "actor_rate_turn_only": True}],
-    ids=["", "bc", "preact", "crash", "n_step", "huber", "sincos", "rate", "rate_turn"],
+     {"actor_rate_weight": 0.05, "actor_rate_turn_only": True},
+     {"actor_rate_weight": 0.05, "actor_rate_turn_only": True, "actor_previous_action": False}],
+    ids=["", "bc", "preact", "crash", "n_step", "huber", "sincos", "rate", "rate_turn",
+         "blind_rate_turn"],
 )  # fmt: skip
 def test_fast_path_equals_autograd_for_every_preset(preset, terms):
     """Three steps (an actor step, a critic-only step under policy_delay 2, an actor step):
