@@ -122,9 +122,10 @@ class LearnerConfig:
     network, so the stored layout and every saved model keep their 28 entries). Why: with the
     action-rate term (``actor_rate_weight``) the cheapest way to keep ``|pi(s) - a_prev|``
     small is to copy ``prev_w`` from the input, and a copied turn circles. Session 18, corridor,
-    3,006 expert keyboard steps: the slope of the actor's turn in its input ``prev_w`` was 0.88
-    on the seed whose actor circled in every evaluation mission (seed 1) and 0.57 on the
-    seed that arrived (seed 0), against 0.02-0.06 for ddpg (``scripts/prev-action-slope``).
+    3,006 expert keyboard steps, ``scripts/timeouts`` (its ``w_copy``, the slope of the turn in
+    ``prev_w``) on 4 evaluation missions: 0.83-0.87 for the seed whose actor circled in them
+    (``td3fd-crowd`` seed 1), 0.54-0.59 for the seed that arrived (seed 0), -0.20 to 0.06 for
+    ddpg.
     The keyboard's shimmy is the same input read the other way (turn = -prev_w, session 15).
     On is the paper's actor."""
     heading_input: str = "angle"
