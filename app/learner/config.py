@@ -127,7 +127,9 @@ class LearnerConfig:
     (``td3fd-crowd`` seed 1), 0.54-0.59 for the seed that arrived (seed 0), -0.20 to 0.06 for
     ddpg.
     The keyboard's shimmy is the same input read the other way (turn = -prev_w, session 15).
-    On is the paper's actor."""
+    Measured against ``td3fd-crowd`` at seeds 0-2 (session 18, docs/results/README.md): it
+    won 2 of 3 cluttered seeds and 1 of 3 corridor seeds (where its actors still drove up the
+    dead-end branch and past goals), so no preset has it. On is the paper's actor."""
     heading_input: str = "angle"
     """How the networks see the goal's heading (observation entry 25, the angle / pi):
     'angle' takes it as it is; 'sincos' replaces it with sin and cos of the angle (29 inputs,
