@@ -125,9 +125,8 @@ class LearnerConfig:
     3,006 expert keyboard steps, ``scripts/timeouts`` (its ``w_copy``, the slope of the turn in
     ``prev_w``) on 4 evaluation missions: 0.83-0.87 for the seed whose actor circled in them
     (``td3fd-crowd`` seed 1), 0.54-0.59 for the seed that arrived (seed 0), -0.20 to 0.06 for
-    ddpg.
-    The keyboard's shimmy is the same input read the other way (turn = -prev_w, session 15).
-    Measured against ``td3fd-crowd`` at seeds 0-2 (session 18, docs/results/README.md): it
+    ddpg. The keyboard's shimmy is the same input read the other way (turn = -prev_w, session
+    15). Measured against ``td3fd-crowd`` at seeds 0-2 (session 18, docs/results/README.md): it
     won 2 of 3 cluttered seeds and 1 of 3 corridor seeds (where its actors still drove up the
     dead-end branch and past goals), so no preset has it. On is the paper's actor."""
     heading_input: str = "angle"

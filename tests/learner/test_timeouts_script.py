@@ -38,6 +38,19 @@ def test_missions_of_the_served_checkpoint_and_their_plot(tmp_path):
     assert turns.stat().st_size > 10_000
 
 
+def test_the_trace_prints_a_mission_step_by_step_and_refuses_one_not_driven(tmp_path):
+    run_id = finished_ddpg_run(tmp_path, "corridor")
+    done = run_script(tmp_path, run_id, "--missions", 1, "--trace", 0)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("mission 1000000"))
+    assert lines[start + 1].split() == ["step", "x", "y", "distance", "heading", "v", "w"]
+    first = lines[start + 2].split()
+    assert first[0] == "0" and -180 <= float(first[4]) <= 180
+    bad = run_script(tmp_path, run_id, "--missions", 1, "--trace", 1)
+    assert bad.returncode == 2 and "--trace must be a mission from 0 to 0" in bad.stderr
+
+
 def test_a_run_without_checkpoints_is_a_clear_error(tmp_path):
     pool = Pool.from_url(f"sqlite:///{tmp_path / 'navcoach.db'}")
     pool.upgrade()
