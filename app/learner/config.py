@@ -123,9 +123,9 @@ class LearnerConfig:
     action-rate term (``actor_rate_weight``) the cheapest way to keep ``|pi(s) - a_prev|``
     small is to copy ``prev_w`` from the input, and a copied turn circles. Session 18, corridor,
     3,006 expert keyboard steps, ``scripts/timeouts`` (its ``w_copy``, the slope of the turn in
-    ``prev_w``) on 4 evaluation missions: 0.83-0.87 for the seed whose actor circled in them
-    (``td3fd-crowd`` seed 1), 0.54-0.59 for the seed that arrived (seed 0), -0.20 to 0.06 for
-    ddpg. The keyboard's shimmy is the same input read the other way (turn = -prev_w, session
+    ``prev_w``) on the 20 evaluation missions of the served actors: 0.82 for ``td3fd-crowd``
+    seed 1, which timed out in all 20 (its checkpoint at step 15,000 circled on the spot),
+    0.54-0.55 for seed 0, which arrived in 18, and -0.20 to 0.24 for ddpg seed 0. The keyboard's shimmy is the same input read the other way (turn = -prev_w, session
     15). Measured against ``td3fd-crowd`` at seeds 0-2 (session 18, docs/results/README.md): it
     won 2 of 3 cluttered seeds and 1 of 3 corridor seeds (where its actors still drove up the
     dead-end branch and past goals), so no preset has it. On is the paper's actor."""
