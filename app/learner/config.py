@@ -141,6 +141,14 @@ class LearnerConfig:
     in the corridor its served actors timed out in 0-1 of 20 missions against the angle's
     2-12 but collided 4-7 times in 100 against 0-3; in the cluttered world it won 1 seed of
     3; so ``td3fd-crowd`` keeps the angle. 'angle' is the paper's input."""
+    hindsight_goals: int = 0
+    """Relabelled copies of each self-play episode added to the buffer, each with the goal
+    moved to where the robot was after a random step of it (HER's "future" goals,
+    :mod:`app.learner.hindsight`); 0 adds none. Why: the corridor's served actors steer by the
+    walls more than by the goal (session 18: goals passed at 0.7-1.4 m, starts facing away
+    from the goal driving up the dead-end branch), and an episode that missed its goal still
+    shows how to reach every place it passed. Demonstrations are not relabelled. Off is the
+    paper's method."""
     device: str = "auto"
     """Torch device of the networks and the update: 'cpu', 'cuda', or 'auto' (CUDA where this
     machine has it, else the CPU). 'cuda' on a machine without CUDA is refused at start."""
@@ -373,6 +381,7 @@ class LearnerConfig:
             "actor_rate_weight",
             "critic_huber_delta",
             "demo_pretrain_updates",
+            "hindsight_goals",
             "noise_sigma",
             "noise_sigma_final",
             "eval_every",

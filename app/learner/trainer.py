@@ -41,11 +41,13 @@ from app.game import SIM_VERSION
 from app.game.config import EnvConfig
 from app.game.env import NavEnv
 from app.game.layout import LAYOUT_VERSION
+from app.game.reward import COLLIDED
 from app.learner import checkpoint as ckpt
 from app.learner.config import LearnerConfig, LearnerConfigError
 from app.learner.ddpg import DDPGAgent
 from app.learner.demonstrations import DemoSelection
 from app.learner.evaluate import evaluate
+from app.learner.hindsight import relabel
 from app.learner.noise import ExplorationNoise
 from app.learner.policy import model_card
 from app.learner.replay import ReplayBuffer
@@ -54,6 +56,8 @@ from app.learner.updates import UpdateStats
 from app.storage.models import DEFAULT_DEMO_SOURCES
 
 AGENT_SOURCE = "agent"
+HINDSIGHT_IDS = -(2**40)
+"""Replay episode ids of hindsight copies start below this (self-play's are -1, -2, ...)."""
 
 
 def episode_seed(run_seed: int, episode_index: int) -> int:
@@ -68,6 +72,8 @@ class _Episode:
     pool_id: int | None = None  # created with its first stored block: never an empty one
     rows: list[tuple] = field(default_factory=list)  # steps not yet written to the pool
     total: float = 0.0
+    poses: list[tuple] = field(default_factory=list)  # (x, y, yaw) before each step, for
+    path: list[tuple] = field(default_factory=list)  # hindsight copies: every step's row
 
 
 @dataclass
@@ -153,6 +159,7 @@ class Trainer:
         self.env: NavEnv | None = None
         self.env_steps = 0
         self.episodes = 0
+        self.hindsight_episodes = 0
         self.update_credit = 0.0
         self.demo_watermark = 0
         self.rewards: deque[float] = deque(maxlen=config.reward_window)
@@ -248,10 +255,12 @@ class Trainer:
 
     def _start_episode(self) -> None:
         seed = episode_seed(self.seed, self.episodes)
-        obs, _ = self.env.reset(seed=seed)
+        obs, info = self.env.reset(seed=seed)
         self.episodes += 1
         self.noise.reset()
         self.episode = _Episode(seed, obs)
+        if self.config.hindsight_goals:
+            self.episode.poses.append(info["pose"])
 
     def _flush(self) -> None:
         """Write the episode's pending steps to the pool (opening its pool episode first)."""
@@ -292,9 +301,15 @@ class Trainer:
         )
         self.rewards.append(float(reward))
         ep.total += reward
+        if self.config.hindsight_goals:
+            terms = info["reward_components"]
+            goal_free = reward - terms["progress"] - terms["arrival"]
+            ep.path.append((ep.obs, action, next_obs, goal_free, info["outcome"] == COLLIDED))
+            ep.poses.append(info["pose"])
         ep.obs = next_obs
         self.env_steps += 1
         if terminated or truncated:
+            self._add_hindsight(ep)
             self._flush()
             self.pool.end_episode(ep.pool_id, info["outcome"])
             self.episode = None
@@ -302,6 +317,38 @@ class Trainer:
         if len(ep.rows) >= self.config.flush_steps:
             self._flush()
         return None
+
+    def _add_hindsight(self, ep: _Episode) -> None:
+        """The ended episode's ``hindsight_goals`` relabelled copies into the buffer (never
+        the pool, which holds what happened); each copy is an episode of its own for n-step
+        sums. A resumed run relabels only the episodes it plays after resuming."""
+        if not ep.path:
+            return
+        obs, actions, next_obs, goal_free, collided = (
+            np.asarray(c) for c in zip(*ep.path, strict=True)
+        )
+        copies = relabel(
+            np.asarray(ep.poses),
+            obs,
+            actions,
+            next_obs,
+            goal_free,
+            collided,
+            self.env_config.reward,
+            np.random.default_rng(ep.seed).integers(0, len(actions), self.config.hindsight_goals),
+        )
+        for copy in copies:
+            self.hindsight_episodes += 1
+            self.buffer.add(
+                copy.obs,
+                copy.actions,
+                copy.rewards,
+                copy.next_obs,
+                copy.terminated,
+                np.zeros(len(copy.actions), dtype=bool),
+                # below every self-play id (-1, -2, ...), never a pool id (> 0)
+                episode_ids=np.full(len(copy.actions), HINDSIGHT_IDS - self.hindsight_episodes),
+            )
 
     def _maybe_update(self, window: _Window) -> None:
         cfg = self.config

@@ -1,0 +1,122 @@
+"""Hindsight copies against the real world: a copy is what ``NavEnv`` gives on the same start,
+noise and actions with the goal placed where the copy says."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from app.game.config import RewardConfig
+from app.game.env import NavEnv
+from app.game.layout import GOAL_DISTANCE, GOAL_HEADING
+from app.game.reward import COLLIDED
+from app.learner.hindsight import relabel
+from app.learner.trainer import HINDSIGHT_IDS
+from tests.learner.helpers import SHORT_ENV, tiny_config
+from tests.learner.test_trainer import make_trainer, own_transitions, sqlite_pool  # noqa: F401
+
+
+def drive(env: NavEnv, seed: int, actions: np.ndarray, goal=None):
+    """One episode of fixed actions (the same start and laser noise for a seed, whatever
+    the goal); returns its rows and poses."""
+    options = {} if goal is None else {"goal": list(goal)}
+    obs, info = env.reset(seed=seed, options=options)
+    poses, rows = [info["pose"]], []
+    for action in actions:
+        nxt, reward, term, trunc, info = env.step(action)
+        terms = info["reward_components"]
+        goal_free = reward - terms["progress"] - terms["arrival"]
+        rows.append((obs, action, nxt, reward, goal_free, info["outcome"] == COLLIDED, term))
+        poses.append(info["pose"])
+        obs = nxt
+        if term or trunc:
+            break
+    return rows, np.asarray(poses)
+
+
+def test_a_copy_is_the_episode_the_world_gives_for_its_goal():
+    env = NavEnv("cluttered", SHORT_ENV)
+    rng = np.random.default_rng(3)
+    actions = np.stack([np.full(40, 1.0), rng.uniform(-0.6, 0.6, 40)], axis=1).astype(np.float32)
+    try:
+        rows, poses = drive(env, 11, actions)
+        obs, acts, nxt, _, goal_free, collided, _ = (np.asarray(c) for c in zip(*rows, strict=True))
+        copies = relabel(
+            poses, obs, acts, nxt, goal_free, collided, RewardConfig(), np.arange(19, len(rows), 4)
+        )
+        assert len(copies) >= 3, "goals 19 or more steps of 2.6 cm on lie outside the radius"
+        for copy in copies:
+            replay, _ = drive(env, 11, actions, goal=copy.goal)
+            r_obs, _, r_next, r_reward, _, _, r_term = (
+                np.asarray(c) for c in zip(*replay, strict=True)
+            )
+            n = len(copy.actions)
+            assert len(replay) == n, "the world arrives where the copy ends"
+            np.testing.assert_allclose(copy.obs, r_obs, atol=1e-6)
+            np.testing.assert_allclose(copy.next_obs, r_next, atol=1e-6)
+            np.testing.assert_allclose(copy.rewards, r_reward, rtol=1e-5, atol=1e-3)
+            assert copy.terminated.tolist() == r_term.tolist() == [False] * (n - 1) + [True]
+            assert copy.rewards[-1] == pytest.approx(
+                RewardConfig().arrival_reward + goal_free[n - 1]
+            )
+    finally:
+        env.close()
+
+
+def test_a_collision_inside_the_new_goal_radius_is_no_arrival():
+    """Collision outranks arrival, as in ``compute_reward``: the copy keeps the crash."""
+    poses = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.6, 0.0, 0.0], [0.9, 0.0, 0.0]])
+    obs = np.zeros((3, 28), np.float32)
+    goal_free = np.array([0.0, 0.0, -200.0])
+    collided = np.array([False, False, True])
+    (copy,) = relabel(
+        poses, obs, np.zeros((3, 2)), obs, goal_free, collided, RewardConfig(), [2]
+    )  # the goal is the crash's position
+    assert copy.goal == (0.9, 0.0)
+    # the start is 0.9 m away; step 0 ends at 0.6 m, step 1 at 0.3 m: inside the radius
+    assert len(copy.actions) == 2 and copy.terminated.tolist() == [False, True]
+    assert copy.rewards[1] == pytest.approx(RewardConfig().arrival_reward)
+    (crash,) = relabel(
+        poses[[0, 0, 0, 3]], obs, np.zeros((3, 2)), obs, goal_free, collided, RewardConfig(), [2]
+    )  # the robot stands 0.9 m away, then crashes onto the goal
+    assert crash.terminated.tolist() == [False, False, True]
+    assert crash.rewards[2] == pytest.approx(-200.0 + 420.0 * 0.9)
+    assert crash.obs[:, GOAL_DISTANCE] == pytest.approx(0.9 / 20.0)
+    assert np.abs(crash.obs[:, GOAL_HEADING]).max() == 0.0
+
+
+def test_starts_inside_the_goal_radius_are_dropped():
+    poses = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.2, 0.0, 0.0]])
+    obs = np.zeros((2, 28), np.float32)
+    copies = relabel(
+        poses, obs, np.zeros((2, 2)), obs, np.zeros(2), np.zeros(2, bool), RewardConfig(), [0, 1]
+    )
+    assert copies == []
+
+
+def test_a_run_adds_its_copies_to_the_buffer_never_to_the_pool(sqlite_pool, tmp_path):  # noqa: F811
+    """An untrained actor moves about 0.5 m in a 40-step episode; a 0.1 m goal radius leaves
+    most of its positions to be goals."""
+    env_config = replace(SHORT_ENV, reward=replace(SHORT_ENV.reward, goal_radius=0.1))
+    config = tiny_config("ddpg", hindsight_goals=2, eval_every=0, n_step=3, gamma=0.9)
+    run_id = sqlite_pool.create_run("cluttered", "ddpg", config.to_dict())
+    trainer = make_trainer(sqlite_pool, run_id, "ddpg", config, 120, 0, tmp_path)
+    trainer.env_config = env_config
+    trainer.resume()
+    trainer.env = NavEnv("cluttered", env_config)
+    try:
+        while trainer.env_steps < 120:
+            trainer._env_step()
+    finally:
+        trainer.env.close()
+    assert own_transitions(sqlite_pool, run_id) == 120
+    assert trainer.episodes == 3 and trainer.hindsight_episodes >= 4
+    buffer = trainer.buffer
+    copies = buffer._episode[: len(buffer)] < HINDSIGHT_IDS
+    assert buffer.n_agent > 120 and copies.sum() == buffer.n_agent - 120
+    # each copy ends once, at its goal (or a crash there), with its own episode id
+    ids = buffer._episode[: len(buffer)][copies]
+    ended = buffer.column("terminated")[: len(buffer)][copies, 0] == 1
+    assert ended.sum() == len(set(ids.tolist())) == trainer.hindsight_episodes
