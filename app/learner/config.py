@@ -144,7 +144,8 @@ class LearnerConfig:
     hindsight_goals: int = 0
     """Relabelled copies of each self-play episode added to the buffer, each with the goal
     moved to where the robot was after a random step of it (HER's "future" goals,
-    :mod:`app.learner.hindsight`); 0 adds none. Why: the corridor's served actors steer by the
+    :mod:`app.learner.hindsight`), each starting at the world's shortest mission distance from
+    its goal or farther; 0 adds none. Why: the corridor's served actors steer by the
     walls more than by the goal (session 18: goals passed at 0.7-1.4 m, starts facing away
     from the goal driving up the dead-end branch), and an episode that missed its goal still
     shows how to reach every place it passed. Demonstrations are not relabelled. Off is the

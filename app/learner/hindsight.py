@@ -11,8 +11,11 @@ robot passed. Each relabelled copy moves the goal to where the robot was after a
 Step i arrives where d_{i+1} < goal_radius for the first time and it did not collide (a
 collision outranks arrival, as in ``compute_reward``); the copy ends there, terminated. The
 laser, the previous action and the other reward terms do not depend on the goal, so the copy
-is a real transition of the same world with another mission. Leading steps whose start is
-already inside the goal radius are dropped (no mission starts on its goal).
+is a real transition of the same world with another mission. A copy starts at the first step
+at least ``min_distance`` from its goal (the world's shortest mission), so that copies look
+like the world's missions; without that, a robot circling on the spot would make copies that
+"arrive" by circling, and reward it (session 19, corridor: an actor that circled in 5 of 6
+missions).
 
 Why: the corridor's served actors steer by the walls more than by the goal (docs/results,
 session 18: goals passed at 0.7-1.4 m, starts facing away driving up the dead-end branch);
@@ -64,10 +67,12 @@ def relabel(
     collided: np.ndarray,
     reward: RewardConfig,
     goal_steps: np.ndarray,
+    min_distance: float,
 ) -> list[Relabelled]:
     """One relabelled copy of an episode of n steps per entry j of ``goal_steps`` (each in
-    [0, n)): its goal is the position after step j. A copy with no step starting outside
-    the goal radius is left out.
+    [0, n)): its goal is the position after step j. It starts at the first step at least
+    ``min_distance`` (and the goal radius) from the goal; a copy with no such step before
+    step j is left out.
 
     :param poses: [n + 1, 3] (x, y, yaw) before each step and after the last.
     :param goal_free_rewards: [n] each step's reward less its progress and arrival terms.
@@ -77,7 +82,7 @@ def relabel(
     for j in np.asarray(goal_steps, dtype=np.int64).tolist():
         goal = (float(poses[j + 1, 0]), float(poses[j + 1, 1]))
         distance, entries = goal_features(poses, goal)
-        outside = np.flatnonzero(distance[: j + 1] >= reward.goal_radius)
+        outside = np.flatnonzero(distance[: j + 1] >= max(min_distance, reward.goal_radius))
         if not outside.size:
             continue
         start = int(outside[0])

@@ -336,6 +336,7 @@ class Trainer:
             collided,
             self.env_config.reward,
             np.random.default_rng(ep.seed).integers(0, len(actions), self.config.hindsight_goals),
+            min_distance=self.env.world.start_goal_distance[0],
         )
         for copy in copies:
             self.hindsight_episodes += 1

@@ -12,6 +12,7 @@ from app.game.config import RewardConfig
 from app.game.env import NavEnv
 from app.game.layout import GOAL_DISTANCE, GOAL_HEADING
 from app.game.reward import COLLIDED
+from app.game.worlds import load_world
 from app.learner.hindsight import relabel
 from app.learner.trainer import HINDSIGHT_IDS
 from tests.learner.helpers import SHORT_ENV, tiny_config
@@ -44,7 +45,15 @@ def test_a_copy_is_the_episode_the_world_gives_for_its_goal():
         rows, poses = drive(env, 11, actions)
         obs, acts, nxt, _, goal_free, collided, _ = (np.asarray(c) for c in zip(*rows, strict=True))
         copies = relabel(
-            poses, obs, acts, nxt, goal_free, collided, RewardConfig(), np.arange(19, len(rows), 4)
+            poses,
+            obs,
+            acts,
+            nxt,
+            goal_free,
+            collided,
+            RewardConfig(),
+            np.arange(19, len(rows), 4),
+            0.0,
         )
         assert len(copies) >= 3, "goals 19 or more steps of 2.6 cm on lie outside the radius"
         for copy in copies:
@@ -72,14 +81,22 @@ def test_a_collision_inside_the_new_goal_radius_is_no_arrival():
     goal_free = np.array([0.0, 0.0, -200.0])
     collided = np.array([False, False, True])
     (copy,) = relabel(
-        poses, obs, np.zeros((3, 2)), obs, goal_free, collided, RewardConfig(), [2]
+        poses, obs, np.zeros((3, 2)), obs, goal_free, collided, RewardConfig(), [2], 0.0
     )  # the goal is the crash's position
     assert copy.goal == (0.9, 0.0)
     # the start is 0.9 m away; step 0 ends at 0.6 m, step 1 at 0.3 m: inside the radius
     assert len(copy.actions) == 2 and copy.terminated.tolist() == [False, True]
     assert copy.rewards[1] == pytest.approx(RewardConfig().arrival_reward)
     (crash,) = relabel(
-        poses[[0, 0, 0, 3]], obs, np.zeros((3, 2)), obs, goal_free, collided, RewardConfig(), [2]
+        poses[[0, 0, 0, 3]],
+        obs,
+        np.zeros((3, 2)),
+        obs,
+        goal_free,
+        collided,
+        RewardConfig(),
+        [2],
+        0.0,
     )  # the robot stands 0.9 m away, then crashes onto the goal
     assert crash.terminated.tolist() == [False, False, True]
     assert crash.rewards[2] == pytest.approx(-200.0 + 420.0 * 0.9)
@@ -87,25 +104,41 @@ def test_a_collision_inside_the_new_goal_radius_is_no_arrival():
     assert np.abs(crash.obs[:, GOAL_HEADING]).max() == 0.0
 
 
-def test_starts_inside_the_goal_radius_are_dropped():
-    poses = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.2, 0.0, 0.0]])
-    obs = np.zeros((2, 28), np.float32)
-    copies = relabel(
-        poses, obs, np.zeros((2, 2)), obs, np.zeros(2), np.zeros(2, bool), RewardConfig(), [0, 1]
-    )
-    assert copies == []
+def test_a_copy_starts_at_the_worlds_shortest_mission_from_its_goal():
+    """Leading steps nearer the goal than ``min_distance`` (or inside its radius) are dropped,
+    and a robot circling on the spot makes no copy at all: it would "arrive" by circling."""
+    line = np.array([[0.1 * i, 0.0, 0.0] for i in range(31)])  # 3 m straight ahead
+    obs = np.zeros((40, 28), np.float32)
+
+    def steps(n):
+        return obs[:n], np.zeros((n, 2)), obs[:n], np.zeros(n), np.zeros(n, bool), RewardConfig()
+
+    (copy,) = relabel(line, *steps(30), [29], 1.0)
+    assert copy.goal == pytest.approx((3.0, 0.0))
+    assert copy.obs[0, GOAL_DISTANCE] == pytest.approx(3.0 / 20.0)  # 3 m >= 1 m: step 0
+    # back from x = 1 to 0, then on to x = 3, the goal: it starts at x = 0.5, 2.5 m away
+    there_and_back = np.array([[abs(1.0 - 0.1 * i) if i < 10 else 0.1 * (i - 10), 0.0, 0.0]
+                               for i in range(41)])  # fmt: skip
+    (late,) = relabel(there_and_back, *steps(40), [39], 2.5)
+    assert late.obs[0, GOAL_DISTANCE] == pytest.approx(2.5 / 20.0)
+    assert len(late.actions) == 31  # steps 5-35: step 35 ends at x = 2.6, inside 0.5 m
+    angle = np.linspace(0.0, 4 * np.pi, 31)
+    circle = np.stack([0.3 * np.cos(angle), 0.3 * np.sin(angle), angle + np.pi / 2], axis=1)
+    assert relabel(circle, *steps(30), np.arange(30), 1.0) == []
+    assert relabel(line[:3], *steps(2), [0, 1], 0.0) == []  # every start inside 0.5 m
 
 
 def test_a_run_adds_its_copies_to_the_buffer_never_to_the_pool(sqlite_pool, tmp_path):  # noqa: F811
-    """An untrained actor moves about 0.5 m in a 40-step episode; a 0.1 m goal radius leaves
-    most of its positions to be goals."""
+    """An untrained actor moves about 0.5 m in a 40-step episode; a 0.1 m goal radius and
+    missions from 0.2 m leave most of its positions to be goals."""
     env_config = replace(SHORT_ENV, reward=replace(SHORT_ENV.reward, goal_radius=0.1))
+    world = replace(load_world("cluttered"), start_goal_distance=(0.2, 8.5))
     config = tiny_config("ddpg", hindsight_goals=2, eval_every=0, n_step=3, gamma=0.9)
     run_id = sqlite_pool.create_run("cluttered", "ddpg", config.to_dict())
     trainer = make_trainer(sqlite_pool, run_id, "ddpg", config, 120, 0, tmp_path)
     trainer.env_config = env_config
     trainer.resume()
-    trainer.env = NavEnv("cluttered", env_config)
+    trainer.env = NavEnv(world, env_config)
     try:
         while trainer.env_steps < 120:
             trainer._env_step()
