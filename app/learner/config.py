@@ -148,8 +148,10 @@ class LearnerConfig:
     its goal or farther; 0 adds none. Why: the corridor's served actors steer by the
     walls more than by the goal (session 18: goals passed at 0.7-1.4 m, starts facing away
     from the goal driving up the dead-end branch), and an episode that missed its goal still
-    shows how to reach every place it passed. Demonstrations are not relabelled. Off is the
-    paper's method."""
+    shows how to reach every place it passed. Demonstrations are not relabelled. Measured in
+    session 19 (docs/results/README.md) at 1-2 seeds a world only: with sin and cos, cluttered
+    seed 0 served 100/0 in 100; without the minimum distance its copies rewarded circling
+    (fixed); so no preset has it yet. Off is the paper's method."""
     device: str = "auto"
     """Torch device of the networks and the update: 'cpu', 'cuda', or 'auto' (CUDA where this
     machine has it, else the CPU). 'cuda' on a machine without CUDA is refused at start."""
