@@ -72,8 +72,10 @@ class _Episode:
     pool_id: int | None = None  # created with its first stored block: never an empty one
     rows: list[tuple] = field(default_factory=list)  # steps not yet written to the pool
     total: float = 0.0
-    poses: list[tuple] = field(default_factory=list)  # (x, y, yaw) before each step, for
-    path: list[tuple] = field(default_factory=list)  # hindsight copies: every step's row
+    # with hindsight goals only: (x, y, yaw) before each step and after the last, and every
+    # step's (obs, action, next_obs, reward less its goal terms, collided)
+    poses: list[tuple] = field(default_factory=list)
+    path: list[tuple] = field(default_factory=list)
 
 
 @dataclass
