@@ -140,10 +140,11 @@ class ReplayBuffer:
         terminated: np.ndarray,
         is_demo: np.ndarray,
         episode_ids: np.ndarray | None = None,
-    ) -> None:
-        """Copy N transitions in, each at the current maximum priority. ``episode_ids`` (one
-        int per row, rows of an episode in time order, within and across calls) links each
-        step to its episode's next one for n-step returns (with ``n_step`` > 1 only)."""
+    ) -> np.ndarray:
+        """Copy N transitions in, each at the current maximum priority; returns the slot of
+        each row. ``episode_ids`` (one int per row, rows of an episode in time order, within
+        and across calls) links each step to its episode's next one for n-step returns (with
+        ``n_step`` > 1 only)."""
         fields, is_demo = self._checked(obs, actions, rewards, next_obs, terminated, is_demo)
         if episode_ids is not None:
             episode_ids = np.asarray(episode_ids, dtype=np.int64)
@@ -163,6 +164,7 @@ class ReplayBuffer:
             self._write(slots[agent_rows], agent_rows, fields)
         if episode_ids is not None and self.n_step > 1:  # links serve n-step sums only
             self._link(slots, episode_ids, fields["terminated"])
+        return slots
 
     def sample(self, batch_size: int, beta: float) -> Batch:
         if len(self) == 0:

@@ -52,7 +52,6 @@ from app.learner.noise import ExplorationNoise
 from app.learner.policy import model_card
 from app.learner.replay import ReplayBuffer
 from app.learner.run_end import RunEnd
-from app.learner.updates import UpdateStats
 from app.storage.models import DEFAULT_DEMO_SOURCES
 
 AGENT_SOURCE = "agent"
@@ -91,9 +90,9 @@ class _Window:
     counts: dict[str, torch.Tensor] = field(default_factory=dict)
     returns: list[float] = field(default_factory=list)
 
-    def add(self, stats: UpdateStats) -> None:
+    def add(self, metrics: dict[str, torch.Tensor]) -> None:
         self.updates += 1
-        for name, value in stats.metrics.items():
+        for name, value in metrics.items():
             defined = torch.isfinite(value)
             self.sums[name] = self.sums.get(name, 0) + torch.where(defined, value, 0.0)
             self.counts[name] = self.counts.get(name, 0) + defined
@@ -162,6 +161,8 @@ class Trainer:
         self.env_steps = 0
         self.episodes = 0
         self.hindsight_episodes = 0
+        self.copy_slots = np.zeros(self.buffer.capacity, dtype=bool)
+        """Buffer slots that hold a hindsight copy (for the ``hindsight_fraction`` metric)."""
         self.update_credit = 0.0
         self.demo_watermark = 0
         self.rewards: deque[float] = deque(maxlen=config.reward_window)
@@ -243,7 +244,7 @@ class Trainer:
 
     def _buffer_batch(self, batch, *, is_demo: bool) -> None:
         """Copy one chunk read from the pool into the replay buffer."""
-        self.buffer.add(
+        self._add_rows(
             batch.obs,
             batch.actions,
             batch.rewards,
@@ -252,6 +253,10 @@ class Trainer:
             np.full(len(batch), is_demo),
             episode_ids=batch.episode_ids,
         )
+
+    def _add_rows(self, *rows: np.ndarray, episode_ids: np.ndarray, copy: bool = False) -> None:
+        """``ReplayBuffer.add``, remembering which slots now hold hindsight copies."""
+        self.copy_slots[self.buffer.add(*rows, episode_ids=episode_ids)] = copy
 
     # -- self-play -------------------------------------------------------------------------
 
@@ -292,7 +297,7 @@ class Trainer:
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         row = (ep.obs, action, np.float32(reward), next_obs, terminated, truncated)
         ep.rows.append(row)
-        self.buffer.add(
+        self._add_rows(
             ep.obs[None],
             action[None],
             np.array([reward], np.float32),
@@ -342,7 +347,7 @@ class Trainer:
         )
         for copy in copies:
             self.hindsight_episodes += 1
-            self.buffer.add(
+            self._add_rows(
                 copy.obs,
                 copy.actions,
                 copy.rewards,
@@ -351,6 +356,7 @@ class Trainer:
                 np.zeros(len(copy.actions), dtype=bool),
                 # below every self-play id (-1, -2, ...), never a pool id (> 0)
                 episode_ids=np.full(len(copy.actions), HINDSIGHT_IDS - self.hindsight_episodes),
+                copy=True,
             )
 
     def _maybe_update(self, window: _Window) -> None:
@@ -371,7 +377,11 @@ class Trainer:
         stats = self.agent.update(batch)
         self.buffer.update_priorities(batch.indices, stats.priorities)
         self.demos.sampled(batch.indices, stats.td_error)
-        window.add(stats)
+        metrics = stats.metrics
+        if cfg.hindsight_goals:
+            share = torch.tensor(float(self.copy_slots[batch.indices].mean()))
+            metrics = {**metrics, "hindsight_fraction": share}
+        window.add(metrics)
 
     def _pretrain_on_demos(self) -> bool:
         """``demo_pretrain_updates`` gradient steps before any self-play, on a fresh run only

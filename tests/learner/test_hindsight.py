@@ -14,7 +14,7 @@ from app.game.layout import GOAL_DISTANCE, GOAL_HEADING
 from app.game.reward import COLLIDED
 from app.game.worlds import load_world
 from app.learner.hindsight import relabel
-from app.learner.trainer import HINDSIGHT_IDS
+from app.learner.trainer import HINDSIGHT_IDS, _Window
 from tests.learner.helpers import SHORT_ENV, tiny_config
 from tests.learner.test_trainer import make_trainer, own_transitions, sqlite_pool  # noqa: F401
 
@@ -128,9 +128,10 @@ def test_a_copy_starts_at_the_worlds_shortest_mission_from_its_goal():
     assert relabel(line[:3], *steps(2), [0, 1], 0.0) == []  # every start inside 0.5 m
 
 
-def test_a_run_adds_its_copies_to_the_buffer_never_to_the_pool(sqlite_pool, tmp_path):  # noqa: F811
+def test_a_run_adds_its_copies_to_the_buffer_never_to_the_pool(sqlite_pool, tmp_path, monkeypatch):  # noqa: F811
     """An untrained actor moves about 0.5 m in a 40-step episode; a 0.1 m goal radius and
-    missions from 0.2 m leave most of its positions to be goals."""
+    missions from 0.2 m leave most of its positions to be goals. The ``hindsight_fraction``
+    metric is the share of copies in the sampled batch."""
     env_config = replace(SHORT_ENV, reward=replace(SHORT_ENV.reward, goal_radius=0.1))
     world = replace(load_world("cluttered"), start_goal_distance=(0.2, 8.5))
     config = tiny_config("ddpg", hindsight_goals=2, eval_every=0, n_step=3, gamma=0.9)
@@ -153,3 +154,16 @@ def test_a_run_adds_its_copies_to_the_buffer_never_to_the_pool(sqlite_pool, tmp_
     ids = buffer._episode[: len(buffer)][copies]
     ended = buffer.column("terminated")[: len(buffer)][copies, 0] == 1
     assert ended.sum() == len(set(ids.tolist())) == trainer.hindsight_episodes
+    assert (trainer.copy_slots[: len(buffer)] == copies).all()
+
+    sampled, sample = [], buffer.sample
+
+    def recorded_sample(*args):
+        sampled.append(sample(*args))
+        return sampled[-1]
+
+    monkeypatch.setattr(buffer, "sample", recorded_sample)
+    window = _Window(0.0)
+    trainer._gradient_step(window)
+    share = copies[sampled[0].indices].mean()
+    assert 0 < share < 1 and window.means()["hindsight_fraction"] == pytest.approx(share)
