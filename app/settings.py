@@ -43,6 +43,10 @@ class Settings:
     """Largest HTTP request body; a larger one is answered 413 before it is read."""
     operator_label: str = "operator"
     """Who the operator token stands for in the moderation audit log (``who``)."""
+    sqlite_busy_timeout_ms: int = 60_000
+    """How long one SQLite write of the server waits for another process's write lock before
+    it fails and the step writer queues it for a retry (``docs/operating.md``); a PostgreSQL
+    pool ignores it."""
     bot_drivers: str = "open"
     """Who may join a game as a non-human driver (``scripted``, ``crowd``): ``open``, any
     player (development, experiments, benchmarks); ``operator``, only a join that carries the
@@ -75,6 +79,7 @@ class Settings:
             joins_per_minute=_positive_int(env, "joins_per_minute", 30),
             max_body_bytes=_positive_int(env, "max_body_bytes", 65_536),
             operator_label=_label(env, "operator_label", "operator"),
+            sqlite_busy_timeout_ms=_positive_int(env, "sqlite_busy_timeout_ms", 60_000),
             bot_drivers=_choice(env, "bot_drivers", BOT_DRIVER_RULES),
         )
 

@@ -50,10 +50,13 @@ def create_app(settings: Settings | None = None, play: PlayConfig | None = None)
     async def lifespan(app: FastAPI):
         from app.play.step_journal import spill_dir
         from app.play.step_writer import replay_spills
+        from app.storage.base import PoolConfig
+        from app.storage.engine import EngineConfig
         from app.storage.pool import Pool
 
         settings.data_dir.mkdir(parents=True, exist_ok=True)
-        app.state.pool = Pool.from_url(settings.database_url)
+        engine = EngineConfig(sqlite_busy_timeout_ms=settings.sqlite_busy_timeout_ms)
+        app.state.pool = Pool(settings.database_url, config=PoolConfig(engine=engine))
         app.state.pool.upgrade()
         # Steps a killed server had queued are stored before its open episodes are closed.
         replay_spills(app.state.pool, spill_dir(settings.data_dir), app.state.play)

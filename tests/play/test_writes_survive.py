@@ -1,7 +1,8 @@
 """Played steps outlive a database that does not take writes: SQLite's write lock held by
-another process for 75 s, the PostgreSQL connection cut for 30 s (a TCP proxy of the test's
-own; the machine's server is never stopped), and a server killed with -9 while its steps
-are queued. Afterwards every step played is stored, in order, with no gap."""
+another process for 20 s (five times the server's busy timeout, shortened from the default
+60 s so that the test does not take minutes), the PostgreSQL connection cut for 30 s (a TCP
+proxy of the test's own; the machine's server is never stopped), and a server killed with -9
+while its steps are queued. Afterwards every step played is stored, in order, with no gap."""
 
 from __future__ import annotations
 
@@ -75,11 +76,11 @@ def _check(pool, played: int, notices: list[str], health: dict) -> None:
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_sqlite_write_lock_held_75_s_loses_no_step(tmp_path):
+def test_sqlite_write_lock_held_past_the_busy_timeout_loses_no_step(tmp_path):
     db = tmp_path / "navcoach.db"
 
     class Locked:
-        seconds = 75
+        seconds = 20
 
         def __init__(self):
             self._lock = sqlite_write_lock(db)
@@ -91,10 +92,13 @@ def test_sqlite_write_lock_held_75_s_loses_no_step(tmp_path):
         async def __aexit__(self, *exc):
             self._lock.__exit__(None, None, None)
 
-    with running_server(tmp_path, max_players=8, env_config=SHORT) as (base, app):
+    busy_ms = 4_000  # writes fail and queue 4 s into the lock, as they would after 60 s
+    with running_server(
+        tmp_path, max_players=8, env_config=SHORT, sqlite_busy_timeout_ms=busy_ms
+    ) as (base, app):
         tokens = [create_player(base, f"p{i}")["token"] for i in range(PLAYERS)]
         played, notices, health = asyncio.run(_play_through_outage(base, app, tokens, Locked))
-        assert played > PLAYERS * 10 * 70  # about 10 steps a second each
+        assert played > PLAYERS * 10 * (Locked.seconds - 5)  # about 10 steps a second each
         _check(app.state.pool, played, notices, health)
 
 

@@ -30,6 +30,7 @@ def running_server(
     joins_per_minute: int = 30,
     env_config: EnvConfig | None = None,
     bot_drivers: str = "open",
+    sqlite_busy_timeout_ms: int = 60_000,
     **game: object,
 ):
     """Yields (base_url, app) while the server runs; shuts it down (lifespan included).
@@ -43,6 +44,7 @@ def running_server(
         players_per_minute=players_per_minute,
         joins_per_minute=joins_per_minute,
         bot_drivers=bot_drivers,
+        sqlite_busy_timeout_ms=sqlite_busy_timeout_ms,
     )
     play = PlayConfig(env=env_config or EnvConfig(), world_processes=world_processes, **game)
     app = create_app(settings, play)
