@@ -148,10 +148,18 @@ class LearnerConfig:
     its goal or farther; 0 adds none. Why: the corridor's served actors steer by the
     walls more than by the goal (session 18: goals passed at 0.7-1.4 m, starts facing away
     from the goal driving up the dead-end branch), and an episode that missed its goal still
-    shows how to reach every place it passed. Demonstrations are not relabelled. Measured in
-    session 19 (docs/results/README.md) at 1-2 seeds a world only: with sin and cos, cluttered
+    shows how to reach every place it passed. Demonstrations are relabelled only with
+    ``hindsight_demos``. Measured in session 19 (docs/results/README.md) at 1-2 seeds a world only: with sin and cos, cluttered
     seed 0 served 100/0 in 100; without the minimum distance its copies rewarded circling
     (fixed); so no preset has it yet. Off is the paper's method."""
+    hindsight_demos: bool = False
+    """Relabel each finished demonstration episode too, ``hindsight_goals`` copies of it, from
+    the poses and reward terms the game stored with its steps (episodes stored without them
+    are left as they are). The copies are demonstrations: they get the demonstration bonus,
+    they follow their episode's moderation and quality, and their samples count towards its
+    player's credit. Why: a demonstration that timed out, or passed places on its way, shows
+    a player's driving to each of them; the corridor's recordings of keyboard experts ended
+    6 of 10 missions at the goal (session 18). Not measured yet."""
     device: str = "auto"
     """Torch device of the networks and the update: 'cpu', 'cuda', or 'auto' (CUDA where this
     machine has it, else the CPU). 'cuda' on a machine without CUDA is refused at start."""
@@ -419,6 +427,11 @@ class LearnerConfig:
             raise LearnerConfigError(
                 "learner config fields 'n_step' > 1 and 'crash_bootstrap_penalty' cannot be "
                 "combined: the crash bootstrap recognises a collision by a one-step reward"
+            )
+        if self.hindsight_demos and not self.hindsight_goals:
+            raise LearnerConfigError(
+                "learner config field 'hindsight_demos' needs 'hindsight_goals' >= 1 (the "
+                "copies per episode)"
             )
         if self.n_step_demos_only and self.n_step == 1:
             raise LearnerConfigError(

@@ -1,4 +1,5 @@
-"""Hindsight goals for self-play episodes (Andrychowicz et al. 2017, HER; its "future" goals).
+"""Hindsight goals for self-play episodes, and with ``hindsight_demos`` for demonstrations
+(Andrychowicz et al. 2017, HER; its "future" goals).
 
 A self-play episode that never reached its goal still shows how to reach every place the
 robot passed. Each relabelled copy moves the goal to where the robot was after a random step
@@ -20,6 +21,10 @@ missions).
 Why: the corridor's served actors steer by the walls more than by the goal (docs/results,
 session 18: goals passed at 0.7-1.4 m, starts facing away driving up the dead-end branch);
 copies give the critic goals in every direction from states the robot really visited.
+
+A demonstration is relabelled from what the pool stored (:func:`relabel_trace`): the pose
+after each step and the reward terms. The pose before its first step was not stored, so its
+copies leave that step out.
 """
 
 from __future__ import annotations
@@ -31,6 +36,10 @@ import numpy as np
 
 from app.game import layout
 from app.game.config import RewardConfig
+from app.game.reward import COMPONENTS
+from app.storage.records import EpisodeTrace
+
+_TERM = {name: i for i, name in enumerate(COMPONENTS)}
 
 
 @dataclass(frozen=True)
@@ -108,3 +117,35 @@ def relabel(
             )
         )
     return out
+
+
+def trace_steps(trace: EpisodeTrace) -> int:
+    """Steps of a stored episode that its copies can hold: all but the first; 0 when the
+    game stored it without poses or reward terms (before those were recorded)."""
+    n = len(trace.steps)
+    if n < 2 or np.isnan(trace.poses).any() or np.isnan(trace.reward_terms).any():
+        return 0
+    return n - 1
+
+
+def relabel_trace(
+    trace: EpisodeTrace, reward: RewardConfig, goal_steps: np.ndarray, min_distance: float
+) -> list[Relabelled]:
+    """:func:`relabel` on a stored episode's steps 1 to n - 1 (see :func:`trace_steps`):
+    step i's observation is step i - 1's next one and its starting pose step i - 1's pose;
+    each entry of ``goal_steps`` is in [0, ``trace_steps(trace)``)."""
+    if not trace_steps(trace):
+        return []
+    terms = trace.reward_terms.astype(np.float64)
+    goal_free = trace.rewards - terms[:, _TERM["progress"]] - terms[:, _TERM["arrival"]]
+    return relabel(
+        trace.poses,
+        trace.next_obs[:-1],
+        trace.actions[1:],
+        trace.next_obs[1:],
+        goal_free[1:],
+        terms[1:, _TERM["collision"]] != 0,
+        reward,
+        goal_steps,
+        min_distance,
+    )

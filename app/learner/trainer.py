@@ -42,12 +42,13 @@ from app.game.config import EnvConfig
 from app.game.env import NavEnv
 from app.game.layout import LAYOUT_VERSION
 from app.game.reward import COLLIDED
+from app.game.worlds import load_world
 from app.learner import checkpoint as ckpt
 from app.learner.config import LearnerConfig, LearnerConfigError
 from app.learner.ddpg import DDPGAgent
 from app.learner.demonstrations import DemoSelection
 from app.learner.evaluate import evaluate
-from app.learner.hindsight import relabel
+from app.learner.hindsight import Relabelled, relabel, relabel_trace, trace_steps
 from app.learner.noise import ExplorationNoise
 from app.learner.policy import model_card
 from app.learner.replay import ReplayBuffer
@@ -161,6 +162,8 @@ class Trainer:
         self.env_steps = 0
         self.episodes = 0
         self.hindsight_episodes = 0
+        self.unrelabelled_demos: set[int] = set()
+        """Demonstration episodes in the buffer whose hindsight copies are still to come."""
         self.copy_slots = np.zeros(self.buffer.capacity, dtype=bool)
         """Buffer slots that hold a hindsight copy (for the ``hindsight_fraction`` metric)."""
         self.update_credit = 0.0
@@ -240,7 +243,31 @@ class Trainer:
             self._buffer_batch(batch, is_demo=True)
             self.demos.added(first, batch.episode_ids)
             self.demo_watermark = int(batch.ids[-1])
+            if self.config.hindsight_demos:
+                self.unrelabelled_demos.update(np.unique(batch.episode_ids).tolist())
+        if self.unrelabelled_demos:
+            self._relabel_finished_demos()
         self.demos.refresh()
+
+    def _relabel_finished_demos(self) -> None:
+        """``hindsight_goals`` copies of each demonstration episode that has ended (one still
+        being played waits for a later tail), mapped to their episode like its own steps."""
+        for episode_id in sorted(self.unrelabelled_demos):
+            episode = self.pool.get_episode(episode_id)
+            if episode is not None and episode["outcome"] is None:
+                continue
+            self.unrelabelled_demos.discard(episode_id)
+            trace = self.pool.episode_trace(episode_id)
+            n = trace_steps(trace) if trace is not None else 0
+            if not n:
+                continue
+            rng = np.random.default_rng([self.seed, episode_id])
+            goal_steps = rng.integers(0, n, self.config.hindsight_goals)
+            reward_cfg = self.env_config.reward
+            for copy in relabel_trace(trace, reward_cfg, goal_steps, self._min_goal_distance()):
+                first = self.buffer.n_demo
+                self._add_copy(copy, is_demo=True)
+                self.demos.added(first, np.full(len(copy.actions), episode_id))
 
     def _buffer_batch(self, batch, *, is_demo: bool) -> None:
         """Copy one chunk read from the pool into the replay buffer."""
@@ -343,21 +370,30 @@ class Trainer:
             collided,
             self.env_config.reward,
             np.random.default_rng(ep.seed).integers(0, len(actions), self.config.hindsight_goals),
-            min_distance=self.env.world.start_goal_distance[0],
+            min_distance=self._min_goal_distance(),
         )
         for copy in copies:
-            self.hindsight_episodes += 1
-            self._add_rows(
-                copy.obs,
-                copy.actions,
-                copy.rewards,
-                copy.next_obs,
-                copy.terminated,
-                np.zeros(len(copy.actions), dtype=bool),
-                # below every self-play id (-1, -2, ...), never a pool id (> 0)
-                episode_ids=np.full(len(copy.actions), HINDSIGHT_IDS - self.hindsight_episodes),
-                copy=True,
-            )
+            self._add_copy(copy, is_demo=False)
+
+    def _add_copy(self, copy: Relabelled, *, is_demo: bool) -> None:
+        """One hindsight copy into the buffer, an episode of its own for n-step sums."""
+        self.hindsight_episodes += 1
+        self._add_rows(
+            copy.obs,
+            copy.actions,
+            copy.rewards,
+            copy.next_obs,
+            copy.terminated,
+            np.full(len(copy.actions), is_demo),
+            # below every self-play id (-1, -2, ...), never a pool id (> 0)
+            episode_ids=np.full(len(copy.actions), HINDSIGHT_IDS - self.hindsight_episodes),
+            copy=True,
+        )
+
+    def _min_goal_distance(self) -> float:
+        """The world's shortest mission: a copy starts at least this far from its goal."""
+        world = self.env.world if self.env is not None else load_world(self.world)
+        return world.start_goal_distance[0]
 
     def _maybe_update(self, window: _Window) -> None:
         cfg = self.config

@@ -11,6 +11,7 @@ from app.game.config import EnvConfig
 from app.game.demonstrator import ScriptedDemonstrator
 from app.game.env import NavEnv
 from app.game.layout import LAYOUT_VERSION
+from app.game.reward import COMPONENTS
 from app.learner.config import preset_config
 
 SHORT_ENV = replace(EnvConfig(), max_steps=40)
@@ -42,19 +43,26 @@ def store_scripted_episode(
     env_config: EnvConfig = SHORT_ENV,
     player_id: int | None = None,
     source: str = "scripted",
+    *,
+    trace: bool = False,
+    end: bool = True,
 ) -> int:
     """One scripted-demonstrator episode into the pool (under ``source``; driven for
-    ``player_id``, as ``navcoach bot`` does, when given); returns its number of steps."""
+    ``player_id``, as ``navcoach bot`` does, when given); returns its number of steps. With
+    ``trace`` it also stores each step's pose and reward terms, as the game does; without
+    ``end`` the episode stays open, as one still being played."""
     env = NavEnv(world, env_config)
     demo = ScriptedDemonstrator()
     obs, _ = env.reset(seed=seed)
     demo.reset()
-    steps = []
+    steps, poses, terms = [], [], []
     done = False
     while not done:
         action = demo.act(obs)
         nxt, reward, term, trunc, info = env.step(action)
         steps.append((obs, np.asarray(action, np.float32), reward, nxt, term, trunc))
+        poses.append(info["pose"])
+        terms.append([info["reward_components"][name] for name in COMPONENTS])
         obs, done = nxt, term or trunc
     env.close()
     episode = pool.start_episode(
@@ -65,8 +73,10 @@ def store_scripted_episode(
         sim_version=SIM_VERSION,
         layout_version=LAYOUT_VERSION,
     )
-    pool.append_steps(episode, *(np.asarray(c) for c in zip(*steps, strict=True)))
-    pool.end_episode(episode, info["outcome"])
+    extra = dict(poses=np.asarray(poses), reward_terms=np.asarray(terms)) if trace else {}
+    pool.append_steps(episode, *(np.asarray(c) for c in zip(*steps, strict=True)), **extra)
+    if end:
+        pool.end_episode(episode, info["outcome"])
     return len(steps)
 
 

@@ -97,6 +97,8 @@ def test_round_trip_and_validation_name_the_field():
         LearnerConfig(demo_share_max=1.5)
     with pytest.raises(LearnerConfigError, match="'actor_rate_weight' must be >= 0"):
         LearnerConfig(actor_rate_weight=-1.0)
+    with pytest.raises(LearnerConfigError, match="'hindsight_demos' needs 'hindsight_goals'"):
+        LearnerConfig(hindsight_demos=True)
     assert issubclass(LearnerConfigError, ValueError)
 
 

@@ -1,5 +1,6 @@
 """Hindsight copies against the real world: a copy is what ``NavEnv`` gives on the same start,
-noise and actions with the goal placed where the copy says."""
+noise and actions with the goal placed where the copy says; a stored demonstration's copies
+are those of the episode the world plays again from its seed and actions."""
 
 from __future__ import annotations
 
@@ -13,9 +14,9 @@ from app.game.env import NavEnv
 from app.game.layout import GOAL_DISTANCE, GOAL_HEADING
 from app.game.reward import COLLIDED
 from app.game.worlds import load_world
-from app.learner.hindsight import relabel
+from app.learner.hindsight import relabel, relabel_trace, trace_steps
 from app.learner.trainer import HINDSIGHT_IDS, _Window
-from tests.learner.helpers import SHORT_ENV, tiny_config
+from tests.learner.helpers import SHORT_ENV, store_scripted_episode, tiny_config
 from tests.learner.test_trainer import make_trainer, own_transitions, sqlite_pool  # noqa: F401
 
 
@@ -167,3 +168,75 @@ def test_a_run_adds_its_copies_to_the_buffer_never_to_the_pool(sqlite_pool, tmp_
     trainer._gradient_step(window)
     share = copies[sampled[0].indices].mean()
     assert 0 < share < 1 and window.means()["hindsight_fraction"] == pytest.approx(share)
+
+
+def test_a_stored_demonstration_is_relabelled_from_its_poses_and_reward_terms(sqlite_pool):  # noqa: F811
+    store_scripted_episode(sqlite_pool, seed=5, trace=True)
+    store_scripted_episode(sqlite_pool, seed=6)  # stored without poses, as before replays
+    with_trace, without = (sqlite_pool.episode_trace(i) for i in (1, 2))
+    n = len(with_trace.steps)
+    assert trace_steps(with_trace) == n - 1 and trace_steps(without) == 0
+    assert relabel_trace(without, RewardConfig(), [0], 0.0) == []
+
+    env = NavEnv("cluttered", SHORT_ENV)
+    try:  # the same seed and actions replay the stored episode, with its first pose
+        rows, poses = drive(env, 5, with_trace.actions)
+    finally:
+        env.close()
+    np.testing.assert_allclose(poses[1:], with_trace.poses, atol=1e-9)
+    obs, acts, nxt, _, goal_free, collided, _ = (np.asarray(c) for c in zip(*rows, strict=True))
+    goal_steps = np.arange(18, n - 1, 4)
+    expected = relabel(
+        poses[1:],
+        obs[1:],
+        acts[1:],
+        nxt[1:],
+        goal_free[1:],
+        collided[1:],
+        RewardConfig(),
+        goal_steps,
+        0.0,
+    )
+    copies = relabel_trace(with_trace, RewardConfig(), goal_steps, 0.0)
+    assert len(copies) == len(expected) >= 3
+    for copy, want in zip(copies, expected, strict=True):
+        assert copy.goal == want.goal
+        for name in ("obs", "actions", "next_obs", "terminated"):
+            np.testing.assert_array_equal(getattr(copy, name), getattr(want, name))
+        np.testing.assert_allclose(copy.rewards, want.rewards, rtol=1e-6, atol=1e-4)
+
+
+def test_demonstration_copies_wait_for_the_episode_end_and_follow_its_moderation(
+    sqlite_pool,  # noqa: F811
+    tmp_path,
+):
+    """Copies of a finished demonstration are demonstrations mapped to its pool episode;
+    one still being played is relabelled at the first tail after it ends; excluding the
+    episode holds its copies out with its steps."""
+    env_config = replace(SHORT_ENV, reward=replace(SHORT_ENV.reward, goal_radius=0.1))
+    finished = store_scripted_episode(sqlite_pool, seed=5, env_config=env_config, trace=True)
+    playing = store_scripted_episode(
+        sqlite_pool, seed=6, env_config=env_config, trace=True, end=False
+    )
+    config = tiny_config("ddpgfd", hindsight_goals=3, hindsight_demos=True, n_step=3)
+    run_id = sqlite_pool.create_run("cluttered", "ddpgfd", config.to_dict())
+    trainer = make_trainer(sqlite_pool, run_id, "ddpgfd", config, 120, 0, tmp_path)
+    trainer.env_config = env_config
+    trainer._min_goal_distance = lambda: 0.2  # the scripted robot drives about 1 m in 40 steps
+    trainer.resume()
+    buffer, slots = trainer.buffer, trainer.demos.episodes
+    copy_rows = buffer.n_demo - finished - playing
+    assert copy_rows > 0 and trainer.unrelabelled_demos == {2}
+    assert (slots[finished + playing : buffer.n_demo] == 1).all()
+    assert trainer.copy_slots[finished + playing : buffer.n_demo].all()
+    assert not trainer.copy_slots[: finished + playing].any()
+
+    sqlite_pool.end_episode(2, "timeout")
+    trainer._tail_demos()
+    assert trainer.unrelabelled_demos == set() and buffer.n_demo > finished + playing + copy_rows
+    assert (slots[finished + playing + copy_rows : buffer.n_demo] == 2).all()
+
+    sqlite_pool.exclude("episode", 1, operator="test", reason="copies go with their episode")
+    trainer._tail_demos()
+    held = slots[: buffer.n_demo] == 1
+    assert buffer.n_held_out == held.sum() == finished + copy_rows
