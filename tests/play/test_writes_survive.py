@@ -1,8 +1,8 @@
 """Played steps outlive a database that does not take writes: SQLite's write lock held by
 another process for 20 s (five times the server's busy timeout, shortened from the default
-60 s so that the test does not take minutes), the PostgreSQL connection cut for 30 s (a TCP
-proxy of the test's own; the machine's server is never stopped), and a server killed with -9
-while its steps are queued. Afterwards every step played is stored, in order, with no gap."""
+60 s so that the test does not take minutes), the PostgreSQL connection cut for 15 s (three
+times the connect timeout; a TCP proxy of the test's own, the machine's server is never
+stopped), and a server killed with -9 while its steps are queued. Afterwards every step played is stored, in order, with no gap."""
 
 from __future__ import annotations
 
@@ -105,13 +105,13 @@ def test_sqlite_write_lock_held_past_the_busy_timeout_loses_no_step(tmp_path):
 @pytest.mark.slow
 @pytest.mark.postgres
 @pytest.mark.timeout(300)
-def test_postgres_connection_cut_30_s_loses_no_step(tmp_path, pg_url):
+def test_postgres_connection_cut_15_s_loses_no_step(tmp_path, pg_url):
     url = make_url(pg_url)
     proxy = TcpProxy((url.host, url.port or 5432))
     proxied = url.set(host="127.0.0.1", port=proxy.port).render_as_string(hide_password=False)
 
     class Cut:
-        seconds = 30
+        seconds = 15
 
         async def __aenter__(self):
             proxy.cut()
@@ -127,7 +127,7 @@ def test_postgres_connection_cut_30_s_loses_no_step(tmp_path, pg_url):
         ):
             tokens = [create_player(base, f"p{i}")["token"] for i in range(PLAYERS)]
             played, notices, health = asyncio.run(_play_through_outage(base, app, tokens, Cut))
-            assert played > PLAYERS * 10 * 25
+            assert played > PLAYERS * 10 * (Cut.seconds - 5)
             assert "cannot write" in health["reason"]
             direct = Pool.from_url(pg_url)
             try:
