@@ -149,12 +149,12 @@ class LearnerConfig:
     walls more than by the goal (session 18: goals passed at 0.7-1.4 m, starts facing away
     from the goal driving up the dead-end branch), and an episode that missed its goal still
     shows how to reach every place it passed. Demonstrations are relabelled only with
-    ``hindsight_demos``. Measured in session 19 (docs/results/README.md) at 1-2 seeds a world only: with sin and cos, cluttered
-    seed 0 served 100/0 in 100; without the minimum distance its copies rewarded circling
-    (fixed). Session 20, 3 seeds a world with sin and cos and the blind actor: it won 1 seed of
-    3 in each world against ``td3fd-crowd``, with the best corridor run yet (99/0) and one of
-    its worst (24/7, one loop along the walls whatever the goal); so no preset has it. Off is
-    the paper's method."""
+    ``hindsight_demos``. Measured in session 19 (docs/results/README.md) at 1-2 seeds a
+    world only: with sin and cos, cluttered seed 0 served 100/0 in 100; without the minimum
+    distance its copies rewarded circling (fixed). Session 20, 3 seeds a world with sin and
+    cos and the blind actor: it won 1 seed of 3 in each world against ``td3fd-crowd``, with
+    the best corridor run yet (99/0) and one of its worst (24/7, one loop along the walls
+    whatever the goal); so no preset has it. Off is the paper's method."""
     hindsight_demos: bool = False
     """Relabel each finished demonstration episode too, ``hindsight_goals`` copies of it, from
     the poses and reward terms the game stored with its steps (episodes stored without them

@@ -129,7 +129,11 @@ def test_a_copy_starts_at_the_worlds_shortest_mission_from_its_goal():
     assert relabel(line[:3], *steps(2), [0, 1], 0.0) == []  # every start inside 0.5 m
 
 
-def test_a_run_adds_its_copies_to_the_buffer_never_to_the_pool(sqlite_pool, tmp_path, monkeypatch):  # noqa: F811
+def test_a_run_adds_its_copies_to_the_buffer_never_to_the_pool(
+    sqlite_pool,  # noqa: F811
+    tmp_path,
+    monkeypatch,
+):
     """An untrained actor moves about 0.5 m in a 40-step episode; a 0.1 m goal radius and
     missions from 0.2 m leave most of its positions to be goals. The ``hindsight_fraction``
     metric is the share of copies in the sampled batch."""
@@ -170,7 +174,9 @@ def test_a_run_adds_its_copies_to_the_buffer_never_to_the_pool(sqlite_pool, tmp_
     assert 0 < share < 1 and window.means()["hindsight_fraction"] == pytest.approx(share)
 
 
-def test_a_stored_demonstration_is_relabelled_from_its_poses_and_reward_terms(sqlite_pool):  # noqa: F811
+def test_a_stored_demonstration_is_relabelled_from_its_poses_and_reward_terms(
+    sqlite_pool,  # noqa: F811
+):
     store_scripted_episode(sqlite_pool, seed=5, trace=True)
     store_scripted_episode(sqlite_pool, seed=6)  # stored without poses, as before replays
     with_trace, without = (sqlite_pool.episode_trace(i) for i in (1, 2))

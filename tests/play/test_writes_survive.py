@@ -2,7 +2,8 @@
 another process for 20 s (five times the server's busy timeout, shortened from the default
 60 s so that the test does not take minutes), the PostgreSQL connection cut for 15 s (three
 times the connect timeout; a TCP proxy of the test's own, the machine's server is never
-stopped), and a server killed with -9 while its steps are queued. Afterwards every step played is stored, in order, with no gap."""
+stopped), and a server killed with -9 while its steps are queued. Afterwards every step
+played is stored, in order, with no gap."""
 
 from __future__ import annotations
 
