@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+from app.cli import main
 from app.experiment.runner import (
     ExperimentConfig,
     collect,
@@ -102,7 +103,20 @@ def test_tiny_experiment_writes_results_and_resumes(tmp_path):
     assert "| steps to reach ddpg's plateau" in text
 
 
+def _refused(argv: list[str], capsys) -> str:
+    """``navcoach experiment ARGV`` in this process (the real parser and checks, without a
+    subprocess's seconds of imports): it must exit with status 2; returns its stderr."""
+    try:
+        code = main(["experiment", *argv])
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2, err
+    return err
+
+
 def test_unknown_world_is_refused(tmp_path):
+    """The one refusal run as a user runs it, in a subprocess: the exit status and message."""
     result = subprocess.run(
         [sys.executable, "-m", "app.cli", "experiment", "--world", "moon",
          "--data-dir", str(tmp_path)],
@@ -116,13 +130,9 @@ def test_unknown_world_is_refused(tmp_path):
     ("methods", "message"),
     [("td3fd", "--methods must include ddpg"), ("ddpg,td4", "td4 unknown; choose from")],
 )
-def test_bad_methods_are_refused_with_the_valid_ones(tmp_path, methods, message):
-    result = subprocess.run(
-        [sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered",
-         "--methods", methods, "--data-dir", str(tmp_path)],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert result.returncode == 2 and message in result.stderr, result.stderr
+def test_bad_methods_are_refused_with_the_valid_ones(tmp_path, methods, message, capsys):
+    argv = ["--world", "cluttered", "--methods", methods, "--data-dir", str(tmp_path)]
+    assert message in _refused(argv, capsys)
 
 
 @pytest.mark.parametrize(
@@ -139,13 +149,9 @@ def test_bad_methods_are_refused_with_the_valid_ones(tmp_path, methods, message)
         (["--demos", "crowd:expert=1", "--exclude-persona", "griefer"], "no such persona"),
     ],
 )
-def test_bad_demonstrations_are_refused(tmp_path, demos, message):
-    result = subprocess.run(
-        [sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered", *demos,
-         "--data-dir", str(tmp_path)],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert result.returncode == 2 and message in result.stderr, result.stderr
+def test_bad_demonstrations_are_refused(tmp_path, demos, message, capsys):
+    argv = ["--world", "cluttered", *demos, "--data-dir", str(tmp_path)]
+    assert message in _refused(argv, capsys)
 
 
 def test_a_crowd_experiment_is_kept_apart_from_a_scripted_one(tmp_path):
@@ -230,15 +236,10 @@ def test_the_baseline_is_borrowed_from_another_pool(tmp_path, capsys):
     crowd_pool.close()
 
 
-def test_a_baseline_from_a_folder_without_a_pool_is_refused(tmp_path):
-    result = subprocess.run(
-        [sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered",
-         "--demos", "crowd:expert=1", "--baseline-from", str(tmp_path / "nothing"),
-         "--data-dir", str(tmp_path / "exp")],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert result.returncode == 2, result.stderr
-    assert "no other experiment's pool there" in result.stderr
+def test_a_baseline_from_a_folder_without_a_pool_is_refused(tmp_path, capsys):
+    argv = ["--world", "cluttered", "--demos", "crowd:expert=1",
+            "--baseline-from", str(tmp_path / "nothing"), "--data-dir", str(tmp_path / "exp")]  # fmt: skip
+    assert "no other experiment's pool there" in _refused(argv, capsys)
     assert not (tmp_path / "exp").exists()  # refused before anything was written
 
 
