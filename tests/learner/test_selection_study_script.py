@@ -52,7 +52,7 @@ def score(cell: str) -> float:
 
 def test_it_replays_the_runs_own_round_and_ranks_the_oracle_highest(tmp_path):
     run_id = finished_run_with_selection(tmp_path)
-    done = run_script(tmp_path, "--candidates", 3, "--missions", 3, "--jobs", 1)
+    done = run_script(tmp_path, "--candidates", 3, "--missions", 3, "--oracle", "--jobs", 1)
     assert done.returncode == 0, done.stderr  # 2 would mean the replay served another checkpoint
     lines = done.stdout.splitlines()
     header = next(line for line in lines if line.startswith("| run |"))
@@ -66,10 +66,18 @@ def test_it_replays_the_runs_own_round_and_ranks_the_oracle_highest(tmp_path):
     assert re.search(r"^\| sums \| \d+/\d+; [01] of 1 on target \|", done.stdout, re.M)
     cache = json.loads((tmp_path / "selection-study.json").read_text())
     assert len(cache) == 3 and all(len(e["selection"]) == 3 for e in cache.values())
-    assert all(len(e["final"]) == 2 for e in cache.values())  # the run's final_eval_missions
-    again = run_script(tmp_path, "--candidates", 3, "--missions", 3, "--jobs", 1)
-    assert again.returncode == 0 and "0 evaluations to run" in again.stderr
+    served = [e for e in cache.values() if "final" not in e]
+    assert len(served) == 1  # the served checkpoint's final is the run's own
+    assert all(len(e["final"]) == 2 for e in cache.values() if "final" in e)
+    again = run_script(tmp_path, "--candidates", 3, "--missions", 3, "--oracle", "--jobs", 1)
+    assert again.returncode == 0, again.stderr
+    assert again.stderr.count(": 0 evaluations to run") == 2  # selection, final: all cached
     assert table(again.stdout) == table(done.stdout)
+    plain = run_script(tmp_path, "--candidates", 3, "--missions", 3, "--jobs", 1)
+    assert plain.returncode == 0 and "| oracle |" not in plain.stdout
+    assert table(plain.stdout)[2:] == [
+        line.rsplit(" | ", 1)[0] + " |" for line in table(done.stdout)[2:]
+    ]  # the same rows, without the oracle's column
 
 
 def test_bad_input_is_a_clear_error(tmp_path):
