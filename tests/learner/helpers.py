@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -15,6 +18,15 @@ from app.game.reward import COMPONENTS
 from app.learner.config import preset_config
 
 SHORT_ENV = replace(EnvConfig(), max_steps=40)
+SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
+
+
+def run_script(name: str, *args) -> subprocess.CompletedProcess:
+    """``scripts/NAME ARGS`` in a subprocess of this Python, as a user runs it."""
+    return subprocess.run(
+        [sys.executable, str(SCRIPTS / name), *map(str, args)],
+        capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
 
 
 def tiny_config(preset: str = "ddpgfd", **overrides):

@@ -6,22 +6,11 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 from app.storage.pool import Pool
-from tests.learner.helpers import tiny_config
+from tests.learner.helpers import run_script, tiny_config
 from tests.learner.test_trainer import make_trainer
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "selection-study"
-
-
-def run_script(*args) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *map(str, args)],
-        capture_output=True, text=True, timeout=300, check=False,
-    )  # fmt: skip
 
 
 def finished_run_with_selection(data_dir: Path) -> int:
@@ -52,7 +41,9 @@ def score(cell: str) -> float:
 
 def test_it_replays_the_runs_own_round_and_ranks_the_oracle_highest(tmp_path):
     run_id = finished_run_with_selection(tmp_path)
-    done = run_script(tmp_path, "--candidates", 3, "--missions", 3, "--oracle", "--jobs", 1)
+    done = run_script(
+        "selection-study", tmp_path, "--candidates", 3, "--missions", 3, "--oracle", "--jobs", 1
+    )
     assert done.returncode == 0, done.stderr  # 2 would mean the replay served another checkpoint
     lines = done.stdout.splitlines()
     header = next(line for line in lines if line.startswith("| run |"))
@@ -69,11 +60,13 @@ def test_it_replays_the_runs_own_round_and_ranks_the_oracle_highest(tmp_path):
     served = [e for e in cache.values() if "final" not in e]
     assert len(served) == 1  # the served checkpoint's final is the run's own
     assert all(len(e["final"]) == 2 for e in cache.values() if "final" in e)
-    again = run_script(tmp_path, "--candidates", 3, "--missions", 3, "--oracle", "--jobs", 1)
+    again = run_script(
+        "selection-study", tmp_path, "--candidates", 3, "--missions", 3, "--oracle", "--jobs", 1
+    )
     assert again.returncode == 0, again.stderr
     assert again.stderr.count(": 0 evaluations to run") == 2  # selection, final: all cached
     assert table(again.stdout) == table(done.stdout)
-    plain = run_script(tmp_path, "--candidates", 3, "--missions", 3, "--jobs", 1)
+    plain = run_script("selection-study", tmp_path, "--candidates", 3, "--missions", 3, "--jobs", 1)
     assert plain.returncode == 0 and "| oracle |" not in plain.stdout
     assert table(plain.stdout)[2:] == [
         line.rsplit(" | ", 1)[0] + " |" for line in table(done.stdout)[2:]
@@ -81,14 +74,14 @@ def test_it_replays_the_runs_own_round_and_ranks_the_oracle_highest(tmp_path):
 
 
 def test_bad_input_is_a_clear_error(tmp_path):
-    missing = run_script(tmp_path)
+    missing = run_script("selection-study", tmp_path)
     assert missing.returncode == 2 and "no navcoach.db there" in missing.stderr
-    small = run_script(tmp_path, "--candidates", 1)
+    small = run_script("selection-study", tmp_path, "--candidates", 1)
     assert small.returncode == 2 and "--candidates must be >= 2" in small.stderr
     pool = Pool.from_url(f"sqlite:///{tmp_path / 'navcoach.db'}")
     pool.upgrade()
     pool.create_run("cluttered", "ddpg", {})  # never trained: nothing to study
     pool.close()
-    empty = run_script(tmp_path)
+    empty = run_script("selection-study", tmp_path)
     assert empty.returncode == 1
     assert "no finished run with a selection round and a final evaluation" in empty.stdout

@@ -3,28 +3,17 @@ the served checkpoint with its speed figures, and the plot of their paths."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 from app.storage.pool import Pool
-from tests.learner.helpers import finished_ddpg_run
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "timeouts"
-
-
-def run_script(*args) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *map(str, args)],
-        capture_output=True, text=True, timeout=300, check=False,
-    )  # fmt: skip
+from tests.learner.helpers import finished_ddpg_run, run_script
 
 
 def test_missions_of_the_served_checkpoint_and_their_plot(tmp_path):
     run_id = finished_ddpg_run(tmp_path, "corridor")
     figure = tmp_path / "paths.png"
     turns = tmp_path / "turns.png"
-    done = run_script(tmp_path, run_id, "--missions", 2, "--plot", figure, "--turns", turns)
+    done = run_script(
+        "timeouts", tmp_path, run_id, "--missions", 2, "--plot", figure, "--turns", turns
+    )
     assert done.returncode == 0, done.stderr
     rows = [line.split() for line in done.stdout.splitlines() if line[:1].isdigit()]
     assert [row[0] for row in rows] == ["1000000", "1000001"]
@@ -40,14 +29,14 @@ def test_missions_of_the_served_checkpoint_and_their_plot(tmp_path):
 
 def test_the_trace_prints_a_mission_step_by_step_and_refuses_one_not_driven(tmp_path):
     run_id = finished_ddpg_run(tmp_path, "corridor")
-    done = run_script(tmp_path, run_id, "--missions", 1, "--trace", 0)
+    done = run_script("timeouts", tmp_path, run_id, "--missions", 1, "--trace", 0)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     start = next(i for i, line in enumerate(lines) if line.startswith("mission 1000000"))
     assert lines[start + 1].split() == ["step", "x", "y", "distance", "heading", "v", "w"]
     first = lines[start + 2].split()
     assert first[0] == "0" and -180 <= float(first[4]) <= 180
-    bad = run_script(tmp_path, run_id, "--missions", 1, "--trace", 1)
+    bad = run_script("timeouts", tmp_path, run_id, "--missions", 1, "--trace", 1)
     assert bad.returncode == 2 and "--trace must be a mission from 0 to 0" in bad.stderr
 
 
@@ -56,6 +45,6 @@ def test_a_run_without_checkpoints_is_a_clear_error(tmp_path):
     pool.upgrade()
     run_id = pool.create_run("corridor", "ddpg", {})
     pool.close()
-    done = run_script(tmp_path, run_id)
+    done = run_script("timeouts", tmp_path, run_id)
     assert done.returncode == 1
     assert f"run {run_id} has no checkpoint" in done.stderr
