@@ -105,3 +105,22 @@ def finished_ddpg_run(data_dir, world: str, steps: int = 80) -> int:
     make_trainer(pool, run_id, "ddpg", config, steps, 0, data_dir / "ckpt").run()
     pool.close()
     return run_id
+
+
+def finished_run_with_selection(data_dir: Path) -> int:
+    """A real ddpg run with 3 evaluated checkpoints, a 2-candidate selection round of 2 missions
+    and a final evaluation of 2, as the trainer ends every run."""
+    from app.storage.pool import Pool
+    from tests.learner.test_trainer import make_trainer
+
+    pool = Pool.from_url(f"sqlite:///{data_dir / 'navcoach.db'}")
+    pool.upgrade()
+    run_id = pool.create_run("cluttered", "ddpg", {"method": "ddpg", "seed": 0})
+    config = tiny_config(
+        "ddpg", checkpoint_every=40, eval_every=40, selection_candidates=2, selection_missions=2
+    )
+    status = make_trainer(pool, run_id, "ddpg", config, 120, 0, data_dir / "ckpt").run()
+    pool.heartbeat(run_id, status)  # as the learner process ends a run
+    assert status == "finished"
+    pool.close()
+    return run_id

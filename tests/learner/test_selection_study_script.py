@@ -6,27 +6,9 @@ from __future__ import annotations
 
 import json
 import re
-from pathlib import Path
 
 from app.storage.pool import Pool
-from tests.learner.helpers import run_script, tiny_config
-from tests.learner.test_trainer import make_trainer
-
-
-def finished_run_with_selection(data_dir: Path) -> int:
-    """A real ddpg run with 3 evaluated checkpoints, a 2-candidate selection round of 2 missions
-    and a final evaluation of 2, as the trainer ends every run."""
-    pool = Pool.from_url(f"sqlite:///{data_dir / 'navcoach.db'}")
-    pool.upgrade()
-    run_id = pool.create_run("cluttered", "ddpg", {"method": "ddpg", "seed": 0})
-    config = tiny_config(
-        "ddpg", checkpoint_every=40, eval_every=40, selection_candidates=2, selection_missions=2
-    )
-    status = make_trainer(pool, run_id, "ddpg", config, 120, 0, data_dir / "ckpt").run()
-    pool.heartbeat(run_id, status)  # as the learner process ends a run
-    assert status == "finished"
-    pool.close()
-    return run_id
+from tests.learner.helpers import finished_run_with_selection, run_script
 
 
 def table(stdout: str) -> list[str]:
