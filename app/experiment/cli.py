@@ -66,7 +66,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--methods", default=",".join(METHODS),
-        help=f"which of {', '.join(METHODS)} to train (ddpg always; default all)",
+        help=f"which of {', '.join(METHODS)} to train (ddpg always; default all), or 'none' "
+        "(only the --variant ones: the page has no ddpg plateau)",
     )  # fmt: skip
     parser.add_argument(
         "--variant", dest="variants", action="append", default=[], metavar="NAME=PRESET[,K=V...]",
@@ -136,6 +137,8 @@ def run(args: argparse.Namespace) -> int:
         base_methods=runner.parse_methods(args.methods),
         baseline_from=args.baseline_from.resolve() if args.baseline_from else None,
     )
+    if not config.methods:
+        raise ValueError("--methods none trains only the variants: give at least one --variant")
     if len({m.name for m in config.methods}) != len(config.methods):
         raise ValueError("--variant names must differ from each other")
     for name in ("seeds", "steps", "eval_every", "demo_transitions", "crowd_players", "jobs"):
@@ -191,12 +194,22 @@ def run(args: argparse.Namespace) -> int:
         report=report,
         variants={m.name: m.describe() for m in config.variants},
         demo_text=config.demo_text(),
-        baseline_text=f"the runs of `{config.baseline_from}`, its pool's run ids"
-        if config.baseline_from
-        else None,
+        baseline_text=_baseline_text(config),
     )
     out = args.out / f"{config.name}.md"
     out.write_text(text)
     print(text)
     print(f"wrote {out}", file=sys.stderr)
     return 0
+
+
+def _baseline_text(config) -> str | None:
+    """Where the page's methods without demonstrations come from, if not from this pool."""
+    if config.baseline_from:
+        return f"the runs of `{config.baseline_from}`, its pool's run ids"
+    if not config.base_methods:
+        return (
+            "`--methods none` trained only the variants, so ddpg's column is empty and no "
+            "figure that needs its plateau (the steps to reach it, the ratios) is measured"
+        )
+    return None

@@ -50,10 +50,16 @@ class Method:
 
 
 DEFAULT_METHODS = tuple(Method(name, name) for name in METHODS)
+NO_METHODS = "none"
+"""``--methods none``: none of :data:`METHODS`, only the variants."""
 
 
 def parse_methods(text: str) -> tuple[Method, ...]:
-    """``ddpg,td3fd`` from the command line: a subset of :data:`METHODS`, ddpg included."""
+    """``ddpg,td3fd`` from the command line: a subset of :data:`METHODS`, ddpg included;
+    ``none`` trains only the ``--variant`` ones (a comparison of variants on one recording,
+    where ddpg's plateau is not needed: the page's ddpg column and ratios stay empty)."""
+    if text.strip() == NO_METHODS:
+        return ()
     names = [n.strip() for n in text.split(",") if n.strip()]
     unknown = sorted(set(names) - set(METHODS))
     if unknown:
@@ -61,7 +67,10 @@ def parse_methods(text: str) -> tuple[Method, ...]:
             f"--methods: {', '.join(unknown)} unknown; choose from {', '.join(METHODS)}"
         )
     if BASELINE not in names:
-        raise ValueError(f"--methods must include {BASELINE}: the others are measured against it")
+        raise ValueError(
+            f"--methods must include {BASELINE}: the others are measured against it "
+            f"({NO_METHODS!r} trains only the variants)"
+        )
     return tuple(m for m in DEFAULT_METHODS if m.name in names)
 
 
@@ -129,8 +138,8 @@ class ExperimentConfig:
     variants: tuple[Method, ...] = ()
     """Ablations trained beside the methods (the tag stays: runs are shared)."""
     base_methods: tuple[Method, ...] = DEFAULT_METHODS
-    """Which of :data:`DEFAULT_METHODS` to train (ddpg always: the others are measured
-    against its plateau)."""
+    """Which of :data:`DEFAULT_METHODS` to train: ddpg with any of them (the others are
+    measured against its plateau), or none (only the variants)."""
     baseline_from: Path | None = None
     """Another experiment's data directory whose runs of the methods without demonstrations
     (ddpg, td3) this one reports instead of training them again. They learn the

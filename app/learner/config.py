@@ -310,6 +310,19 @@ class LearnerConfig:
     """Environment steps over which sigma decays linearly to its final value."""
     ou_theta: float = 0.15
     """Mean-reversion rate of the OU process, per control step."""
+    near_start_share: float = 0.0
+    """The share of self-play episodes whose mission is one that starts within
+    ``near_start_range`` of an obstacle ahead (drawn from a seed stream of the run seed and
+    the episode number, so a resumed run draws the same); the others, and every evaluation,
+    keep the world's own draw. 0 is the paper's method. Why: in session 23
+    (docs/results/README.md, ``scripts/collision-starts``) the cluttered world's missions
+    that start within 0.9 m were 13% of the 10 served ``td3fd-crowd`` actors' final missions
+    and held 69% of their collisions (13.8% of them collided, against 0.7% of those starting
+    1.2 m or more away): the actor meets too few of the starts it fails on. Not measured yet."""
+    near_start_range: float = 0.9
+    """Metres: a start is near for ``near_start_share`` when its nearest noise-free laser
+    range (the laser looks 180 degrees ahead) is below this, the measure session 23 binned
+    collisions by. About 1 cluttered start in 10 is, of the world's own draws."""
 
     # process
     pool_poll_s: float = 2.0
@@ -371,6 +384,7 @@ class LearnerConfig:
             "heartbeat_s",
             "reward_window",
             "checkpoint_every",
+            "near_start_range",
             "noise_decay_steps",
             "policy_delay",
             "target_noise_clip",
@@ -411,7 +425,14 @@ class LearnerConfig:
                 raise LearnerConfigError(
                     f"learner config field {name!r} must be >= 0, got {getattr(self, name)!r}"
                 )
-        for name in ("gamma", "tau", "per_beta0", "demo_quality_min", "demo_share_max"):
+        for name in (
+            "gamma",
+            "tau",
+            "per_beta0",
+            "demo_quality_min",
+            "demo_share_max",
+            "near_start_share",
+        ):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise LearnerConfigError(
                     f"learner config field {name!r} must be in [0, 1], got {getattr(self, name)!r}"

@@ -39,7 +39,7 @@ import torch
 
 from app.game import SIM_VERSION
 from app.game.config import EnvConfig
-from app.game.env import NavEnv
+from app.game.env import SEED_BOUND, NavEnv
 from app.game.layout import LAYOUT_VERSION
 from app.game.reward import COLLIDED
 from app.game.worlds import load_world
@@ -63,6 +63,13 @@ HINDSIGHT_IDS = -(2**40)
 def episode_seed(run_seed: int, episode_index: int) -> int:
     """The self-play episode's seed: reproducible from the run seed and the episode number."""
     return int(np.random.SeedSequence([run_seed, episode_index]).generate_state(1)[0] >> 1)
+
+
+NEAR_START_DRAWS = 64
+"""Missions tried for a near start before the episode keeps its own: in the cluttered world
+about 1 start in 10 lies within 0.9 m, so 64 tries miss about once in 1,000."""
+NEAR_START_STREAM = 1
+"""Third entry of the near-start seed stream's key, apart from :func:`episode_seed`'s."""
 
 
 @dataclass
@@ -288,13 +295,27 @@ class Trainer:
     # -- self-play -------------------------------------------------------------------------
 
     def _start_episode(self) -> None:
-        seed = episode_seed(self.seed, self.episodes)
-        obs, info = self.env.reset(seed=seed)
+        seed, obs, info = self._reset()
         self.episodes += 1
         self.noise.reset()
         self.episode = _Episode(seed, obs)
         if self.config.hindsight_goals:
             self.episode.poses.append(info["pose"])
+
+    def _reset(self) -> tuple[int, np.ndarray, dict]:
+        """Reset the env for the next episode: its own seed or, with probability
+        ``near_start_share``, the first seed of a stream (of the run seed and the episode
+        number) whose start is within ``near_start_range``; its own where none of
+        ``NEAR_START_DRAWS`` is (a reset only builds the start: about a millisecond)."""
+        own = episode_seed(self.seed, self.episodes)
+        share = self.config.near_start_share
+        rng = np.random.default_rng([self.seed, self.episodes, NEAR_START_STREAM])
+        if share and rng.random() < share:
+            for candidate in rng.integers(SEED_BOUND, size=NEAR_START_DRAWS):
+                obs, info = self.env.reset(seed=int(candidate))
+                if info["min_range"] < self.config.near_start_range:
+                    return int(candidate), obs, info
+        return own, *self.env.reset(seed=own)
 
     def _flush(self) -> None:
         """Write the episode's pending steps to the pool (opening its pool episode first)."""

@@ -128,7 +128,11 @@ def test_unknown_world_is_refused(tmp_path):
 
 @pytest.mark.parametrize(
     ("methods", "message"),
-    [("td3fd", "--methods must include ddpg"), ("ddpg,td4", "td4 unknown; choose from")],
+    [
+        ("td3fd", "--methods must include ddpg"),
+        ("ddpg,td4", "td4 unknown; choose from"),
+        ("none", "give at least one --variant"),
+    ],
 )
 def test_bad_methods_are_refused_with_the_valid_ones(tmp_path, methods, message, capsys):
     argv = ["--world", "cluttered", "--methods", methods, "--data-dir", str(tmp_path)]

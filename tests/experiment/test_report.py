@@ -340,3 +340,22 @@ def test_selection_round_table_sets_the_periodic_choice_beside_the_served_one():
     assert "| td3fd | 0 | 2,500, 75/100, 24 | 5,000, 48/50, 1, 97/100, 1 |" in text
     assert "| td3fd | 1 | the same | 5,000, 48/50, 1, 97/100, 1 |" in text
     assert "| td3fd | 2 |" not in text.split("## Selection round")[1]  # no round, no row
+
+
+def test_a_page_of_variants_alone_has_no_plateau_and_no_ratios(tmp_path):
+    """``--methods none``: two variants on one recording, no ddpg run to measure against."""
+    data = [
+        RunRecord(name, seed, 10 * k + seed, ramp(3_000, 6.0), ramp(3_000, 25.0), evals(5_000))
+        for k, name in enumerate(("a", "b"))
+        for seed in range(3)
+    ]
+    s = summarize(data)
+    assert s.methods == ["ddpg", "a", "b"]
+    assert s.plateau is None and s.ratios == {"a": None, "b": None}
+    figures = write_figures("cluttered", s, data, tmp_path)
+    text = render(
+        world="cluttered", mode="quick", command="c", machine="m", measured="now", demos=1,
+        summary=s, runs=data, figures=figures, report=ReportConfig(), baseline_text="none here",
+    )  # fmt: skip
+    assert "not trained here; none here." in text
+    assert "| a | 0 | 0 | 5,000 |" in text

@@ -95,6 +95,10 @@ def test_round_trip_and_validation_name_the_field():
         LearnerConfig(demo_share_max=0)
     with pytest.raises(LearnerConfigError, match="'demo_share_max' must be in"):
         LearnerConfig(demo_share_max=1.5)
+    with pytest.raises(LearnerConfigError, match="'near_start_share' must be in"):
+        LearnerConfig(near_start_share=-0.1)
+    with pytest.raises(LearnerConfigError, match="'near_start_range' must be > 0"):
+        LearnerConfig(near_start_range=0)
     with pytest.raises(LearnerConfigError, match="'actor_rate_weight' must be >= 0"):
         LearnerConfig(actor_rate_weight=-1.0)
     with pytest.raises(LearnerConfigError, match="'hindsight_demos' needs 'hindsight_goals'"):

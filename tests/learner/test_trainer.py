@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from app.game.env import NavEnv
 from app.learner.checkpoint import latest_checkpoint, load_state
 from app.learner.policy import load_policy
-from app.learner.trainer import Trainer
+from app.learner.trainer import Trainer, episode_seed
 from tests.learner.helpers import SHORT_ENV, store_scripted_episode, tiny_config
 
 METRICS = {
@@ -315,3 +316,32 @@ def test_an_n_step_run_sums_each_episodes_own_rewards(sqlite_pool, tmp_path, dem
     )
     own = ~batch.is_demo.numpy()
     assert own.any() and batch.horizon.numpy()[own].max() == (1.0 if demos_only else 3.0)
+
+
+@pytest.mark.parametrize("share", [0.0, 0.5, 1.0])
+def test_near_starts_make_up_the_share_of_self_play_episodes_asked_for(
+    sqlite_pool, tmp_path, share
+):
+    """Each stored episode's seed replays its start: with share 1 every one starts within
+    near_start_range of what the laser sees; with 0 each is the episode's own seed."""
+    config = tiny_config("ddpg", near_start_share=share, eval_every=0, learning_starts=400)
+    pool = sqlite_pool
+    run_id = pool.create_run("cluttered", "ddpg", config.to_dict())
+    trainer = make_trainer(pool, run_id, "ddpg", config, 400, 5, tmp_path)
+    assert trainer.run() == "finished"
+    episodes = sorted(
+        (e for e in pool.recent_episodes(100) if e["run_id"] == run_id), key=lambda e: e["id"]
+    )
+    assert len(episodes) >= 10
+    env = NavEnv("cluttered", SHORT_ENV)
+    starts = [env.reset(seed=e["seed"])[1]["min_range"] for e in episodes]
+    env.close()
+    own = [e["seed"] == episode_seed(5, i) for i, e in enumerate(episodes)]
+    near = [r < config.near_start_range for r in starts]
+    if share == 0.0:
+        assert all(own)
+    elif share == 1.0:
+        assert all(near) and not any(own)
+    else:
+        assert any(own) and not all(own)
+        assert all(n for n, o in zip(near, own, strict=True) if not o)
