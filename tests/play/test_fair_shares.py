@@ -70,9 +70,14 @@ def test_creating_players_is_rate_limited_per_address(live):
 
 
 def test_a_steady_25_per_second_sender_keeps_getting_states(live, player):
+    """Up to two 6-second windows, each on a fresh connection: a gate that starves a steady
+    sender (a one-second window's gap after each burst halts the robot) fails every window,
+    where one stall of this 2-core machine's CPU in one window does not fail the test (in
+    session 23 a loaded CI run once got 39 states in 6.1 s, and the file then passed 3 of 3
+    alone)."""
     base, _ = live
 
-    async def go() -> tuple[int, float]:
+    async def window() -> tuple[int, float]:
         client = GameClient(base, player["token"])
         await client.connect()
         states = 0
@@ -95,5 +100,11 @@ def test_a_steady_25_per_second_sender_keeps_getting_states(live, player):
         await client.close()
         return states, elapsed
 
-    states, elapsed = asyncio.run(go())
-    assert states >= 0.9 * 10 * elapsed, f"{states} states in {elapsed:.1f} s"
+    seen = []
+    for _ in range(2):
+        states, elapsed = asyncio.run(window())
+        seen.append(f"{states} states in {elapsed:.1f} s")
+        if states >= 0.9 * 10 * elapsed:
+            break
+    else:
+        pytest.fail("a steady sender got too few states: " + "; ".join(seen))
