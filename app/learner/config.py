@@ -318,7 +318,12 @@ class LearnerConfig:
     (docs/results/README.md, ``scripts/collision-starts``) the cluttered world's missions
     that start within 0.9 m were 13% of the 10 served ``td3fd-crowd`` actors' final missions
     and held 69% of their collisions (13.8% of them collided, against 0.7% of those starting
-    1.2 m or more away): the actor meets too few of the starts it fails on. Not measured yet."""
+    1.2 m or more away): the actor meets too few of the starts it fails on. Measured in
+    session 24 (cluttered, 1,000 expert keyboard steps, 5 seeds, on one recording against
+    ``td3fd-crowd`` without it): 0.3 served final evaluations of 100/0, 89/0, 86/0, 96/0 and
+    98/0 (arrivals/collisions in 100, laser noise on) against 99/1, 88/12, 97/0, 95/1 and
+    96/1, and met issue 13's cluttered per-seed target on 3 seeds against 2; two of its seeds
+    timed out more instead (11 and 14 in 100). So ``td3fd-crowd`` has 0.3."""
     near_start_range: float = 0.9
     """Metres: a start is near for ``near_start_share`` when its nearest noise-free laser
     range (the laser looks 180 degrees ahead) is below this, the measure session 23 binned
@@ -532,6 +537,7 @@ CROWD_SWITCHES = {
     "gamma": 0.98,
     "actor_rate_weight": 0.05,
     "actor_rate_turn_only": True,
+    "near_start_share": 0.3,
 }
 """What ``td3fd-crowd`` adds to ``td3fd``, each for a failure measured with keyboard players'
 demonstrations (docs/results/README.md): the warm-up for the early collapse on
@@ -543,7 +549,10 @@ corridor (sessions 10-11); the minimum quality for an episode stuck beside a wal
 horizon of about 10 steps, the robot drove past goals and away from ones behind it); the
 action-rate term on the turn for the keyboard's full-left, full-right shimmy (session 17, by
 the rule set down before the seeds finished: corridor scores 92, 73, 35, 76 against 66, 59,
-67, 55; cluttered 97/1 and 99/1 against 85/0 and 96/4; see ``actor_rate_turn_only``). Session
+67, 55; cluttered 97/1 and 99/1 against 85/0 and 96/4; see ``actor_rate_turn_only``); near
+starts for the collisions of missions that start close to an obstacle (session 24, by the rule
+set down before the runs: 0 collisions in the 500 final missions of 5 cluttered seeds against
+15; see ``near_start_share``). Session
 12 measured it without the last three (its pages' ``td3fd-warm-preact-n5q``); session 13's
 pages call this one ``td3fd-crowd-g98q10`` (``td3fd-crowd-g98`` in the corridor, whose
 demonstrations all score above 0.1, so the two thresholds keep the same episodes)."""
@@ -574,8 +583,9 @@ PRESETS: dict[str, Preset] = {
         "td3fd-crowd",
         "td3fd for keyboard players: 1,000 own steps before the first update, a pull that keeps "
         "the actor off its bounds, 5-step returns, gamma 0.98, no demonstration episode "
-        "scoring below 0.1 (crashes, idling, creeping), and a penalty on the turn's change "
-        "from the previous step's (the keyboard's shimmy)",
+        "scoring below 0.1 (crashes, idling, creeping), a penalty on the turn's change "
+        "from the previous step's (the keyboard's shimmy), and 30% of its own missions "
+        "starting near an obstacle ahead (where its actors collided)",
         {**TD3_SWITCHES, **CROWD_SWITCHES},
     ),
 }
@@ -591,7 +601,9 @@ DEFAULT_PRESET_REASON = (
     "of 0.1, which beat session 12's version of it in the corridor (expert players) and with "
     "the default crowd mix (cluttered) on most paired seeds; session 17 added a penalty on the "
     "turn's change, which beat the version before it on 3 of 4 corridor seeds and both "
-    "cluttered seeds run; against ddpg the 95% intervals overlap"
+    "cluttered seeds run; session 24 added near starts (30% of its own missions start near "
+    "an obstacle), whose served actors had 0 collisions in 500 final cluttered missions at 5 "
+    "seeds against 15 without them; against ddpg the 95% intervals overlap"
 )
 
 
