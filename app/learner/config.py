@@ -327,7 +327,8 @@ class LearnerConfig:
     near_start_range: float = 0.9
     """Metres: a start is near for ``near_start_share`` when its nearest noise-free laser
     range (the laser looks 180 degrees ahead) is below this, the measure session 23 binned
-    collisions by. About 1 cluttered start in 10 is, of the world's own draws."""
+    collisions by: 13% of the cluttered world's final-evaluation starts and 19% of the
+    corridor's are within 0.9 m (``scripts/collision-starts``, session 24)."""
 
     # process
     pool_poll_s: float = 2.0

@@ -66,8 +66,9 @@ def episode_seed(run_seed: int, episode_index: int) -> int:
 
 
 NEAR_START_DRAWS = 64
-"""Missions tried for a near start before the episode keeps its own: in the cluttered world
-about 1 start in 10 lies within 0.9 m, so 64 tries miss about once in 1,000."""
+"""Missions tried for a near start before the episode keeps its own: 13% of the cluttered
+world's final-evaluation starts lie within 0.9 m (``scripts/collision-starts``, session 24),
+so 64 tries all miss about once in 7,000 episodes."""
 NEAR_START_STREAM = 1
 """Third entry of the near-start seed stream's key, apart from :func:`episode_seed`'s."""
 
@@ -306,11 +307,13 @@ class Trainer:
         """Reset the env for the next episode: its own seed or, with probability
         ``near_start_share``, the first seed of a stream (of the run seed and the episode
         number) whose start is within ``near_start_range``; its own where none of
-        ``NEAR_START_DRAWS`` is (a reset only builds the start: about a millisecond)."""
+        ``NEAR_START_DRAWS`` is (a reset only places the robot; nothing is stepped)."""
         own = episode_seed(self.seed, self.episodes)
         share = self.config.near_start_share
-        rng = np.random.default_rng([self.seed, self.episodes, NEAR_START_STREAM])
-        if share and rng.random() < share:
+        rng = (
+            np.random.default_rng([self.seed, self.episodes, NEAR_START_STREAM]) if share else None
+        )
+        if rng is not None and rng.random() < share:
             for candidate in rng.integers(SEED_BOUND, size=NEAR_START_DRAWS):
                 obs, info = self.env.reset(seed=int(candidate))
                 if info["min_range"] < self.config.near_start_range:
