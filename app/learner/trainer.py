@@ -310,10 +310,8 @@ class Trainer:
         ``NEAR_START_DRAWS`` is (a reset only places the robot; nothing is stepped)."""
         own = episode_seed(self.seed, self.episodes)
         share = self.config.near_start_share
-        rng = (
-            np.random.default_rng([self.seed, self.episodes, NEAR_START_STREAM]) if share else None
-        )
-        if rng is not None and rng.random() < share:
+        rng = np.random.default_rng([self.seed, self.episodes, NEAR_START_STREAM])
+        if share and rng.random() < share:
             for candidate in rng.integers(SEED_BOUND, size=NEAR_START_DRAWS):
                 obs, info = self.env.reset(seed=int(candidate))
                 if info["min_range"] < self.config.near_start_range:
