@@ -333,9 +333,14 @@ def render(
         row(label, [_fmt(statistics.mean(v), 3) if v else "n/a" for v in vals.values()])
     last_wall = {m: [e["wall_s"] for e in summary.final_eval[m] if e is not None] for m in methods}
     row(
-        "learner wall-clock to the last evaluation, mean over seeds (what the update's speed "
-        "changes)",
-        [_fmt(statistics.mean(v), 0, " s") if v else "n/a" for v in last_wall.values()],
+        "learner wall-clock to the last evaluation, mean over seeds (median; what the update's "
+        "speed changes)",
+        [
+            f"{_fmt(statistics.mean(v), 0, ' s')} ({_fmt(statistics.median(v), 0, ' s')})"
+            if v
+            else "n/a"
+            for v in last_wall.values()
+        ],
     )
     row(
         f"share of demonstrations in the sampled batches, mean up to step "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -80,6 +82,11 @@ def test_never_reaching_gives_none():
 
 def test_results_page_and_figures(tmp_path):
     data = runs()
+    slow = data[4]  # ddpg seed 2: its learner took four times as long, so mean != median
+    assert (slow.method, slow.seed) == ("ddpg", 2)
+    data[4] = dataclasses.replace(
+        slow, evals=[{**e, "wall_s": 4 * e["wall_s"]} for e in slow.evals]
+    )
     s = summarize(data)
     figures = write_figures("cluttered", s, data, tmp_path)
     assert all(p.exists() and p.stat().st_size > 5_000 for p in figures)
@@ -94,8 +101,9 @@ def test_results_page_and_figures(tmp_path):
     assert "cluttered_reward.png" in text
     assert "| share of demonstrations in the sampled batches, mean up to step 5,000" in text
     assert "| n/a / n/a | n/a / n/a |" in text  # these records carry no share rows
-    assert "| learner wall-clock to the last evaluation, mean over seeds" in text
-    assert "| 400 s | 400 s |" in text  # the last evaluation, step 20,000, at wall_s 400
+    assert "| learner wall-clock to the last evaluation, mean over seeds (median" in text
+    # the last evaluation, step 20,000, at wall_s 400 (ddpg: 400, 400 and 1,600)
+    assert "| 800 s (400 s) | 400 s (400 s) |" in text
 
 
 def test_an_early_spike_is_not_reaching_the_plateau():
