@@ -89,7 +89,11 @@ class LearnerConfig:
     batch_size: int = 512
     """Transitions per gradient step (released code: 512)."""
     updates_per_step: float = 0.2
-    """Gradient steps per environment step (released code: one every 5 steps)."""
+    """Gradient steps per environment step (released code: one every 5 steps). ``td3fd-crowd``
+    takes 0.5: at 0.2 two of its five cluttered seeds arrived in no more than 6 of 20
+    evaluation missions before step 15,000; at 0.5 every seed arrived in 18-20 of 20 by step
+    7,500, for 1.6-1.8 times the learner's time on a 2-core CPU (docs/results/README.md,
+    session 25)."""
     learning_starts: int = 1000
     """Transitions the buffer must hold before the first gradient step."""
     warmup_self_play_steps: int = 0
@@ -539,6 +543,7 @@ CROWD_SWITCHES = {
     "actor_rate_weight": 0.05,
     "actor_rate_turn_only": True,
     "near_start_share": 0.3,
+    "updates_per_step": 0.5,
 }
 """What ``td3fd-crowd`` adds to ``td3fd``, each for a failure measured with keyboard players'
 demonstrations (docs/results/README.md): the warm-up for the early collapse on
@@ -553,8 +558,11 @@ the rule set down before the seeds finished: corridor scores 92, 73, 35, 76 agai
 67, 55; cluttered 97/1 and 99/1 against 85/0 and 96/4; see ``actor_rate_turn_only``); near
 starts for the collisions of missions that start close to an obstacle (session 24, by the rule
 set down before the runs: 0 collisions in the 500 final missions of 5 cluttered seeds against
-15; see ``near_start_share``). Session
-12 measured it without the last three (its pages' ``td3fd-warm-preact-n5q``); session 13's
+15; see ``near_start_share``); a gradient step every 2 own steps instead of every 5 for the
+runs that learned late (session 25, by the rule set down before the runs: 490 against 408 on
+(arrivals - 5 x collisions) in the 500 final missions of 5 cluttered seeds, and 5 of 5 seeds
+on issue 13's target against 3; see ``updates_per_step``). Session
+12 measured it without the last four (its pages' ``td3fd-warm-preact-n5q``); session 13's
 pages call this one ``td3fd-crowd-g98q10`` (``td3fd-crowd-g98`` in the corridor, whose
 demonstrations all score above 0.1, so the two thresholds keep the same episodes)."""
 
@@ -586,7 +594,8 @@ PRESETS: dict[str, Preset] = {
         "the actor off its bounds, 5-step returns, gamma 0.98, no demonstration episode "
         "scoring below 0.1 (crashes, idling, creeping), a penalty on the turn's change "
         "from the previous step's (the keyboard's shimmy), and 30% of its own missions "
-        "starting near an obstacle ahead (where its actors collided)",
+        "starting near an obstacle ahead (where its actors collided), with a gradient step every "
+        "2 own steps instead of every 5",
         {**TD3_SWITCHES, **CROWD_SWITCHES},
     ),
 }
@@ -604,7 +613,9 @@ DEFAULT_PRESET_REASON = (
     "turn's change, which beat the version before it on 3 of 4 corridor seeds and both "
     "cluttered seeds run; session 24 added near starts (30% of its own missions start near "
     "an obstacle), whose served actors had 0 collisions in 500 final cluttered missions at 5 "
-    "seeds against 15 without them; against ddpg the 95% intervals overlap"
+    "seeds against 15 without them; session 25 added a gradient step every 2 own steps instead "
+    "of every 5, whose served actors met issue 13's cluttered target on all 5 seeds (3 "
+    "without it); against ddpg the 95% intervals overlap"
 )
 
 

@@ -49,13 +49,15 @@ def test_the_crowd_preset_is_td3fd_with_its_switches_as_the_experiments_ran_it()
     on top of session 12's ``td3fd-warm-preact-n5q=td3fd,...``, and session 17 added the
     turn's rate term as ``rate-turn=td3fd-crowd,actor_rate_weight=0.05,
     actor_rate_turn_only=true``, and session 24 near starts as
-    ``near=td3fd-crowd,near_start_share=0.3``: the preset must be that configuration, or its
+    ``near=td3fd-crowd,near_start_share=0.3``, and session 25 more updates as
+    ``u05=td3fd-crowd,updates_per_step=0.5``: the preset must be that configuration, or its
     figures do not describe it."""
     crowd, td3fd = preset_config("td3fd-crowd").to_dict(), preset_config("td3fd").to_dict()
     assert {k: crowd[k] for k in crowd if crowd[k] != td3fd[k]} == CROWD_SWITCHES
     experiment = (
         "warmup_self_play_steps=1000,actor_preact_weight=0.0005,n_step=5,demo_quality_min=0.1,"
-        "gamma=0.98,actor_rate_weight=0.05,actor_rate_turn_only=true,near_start_share=0.3"
+        "gamma=0.98,actor_rate_weight=0.05,actor_rate_turn_only=true,near_start_share=0.3,"
+        "updates_per_step=0.5"
     )
     overrides = dict(parse_override(kv) for kv in experiment.split(","))
     assert preset_config("td3fd", **overrides) == preset_config("td3fd-crowd")
