@@ -209,7 +209,7 @@ def _baseline_text(config) -> str | None:
         return f"the runs of `{config.baseline_from}`, its pool's run ids"
     if not config.base_methods:
         return (
-            "`--methods none` trained only the variants, so ddpg's column is empty and no "
-            "figure that needs its plateau (the steps to reach it, the ratios) is measured"
+            "`--methods none` trained only the variants, so the page has no ddpg column and no "
+            "figure that needs its plateau (the steps to reach it, the ratios)"
         )
     return None

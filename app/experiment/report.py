@@ -51,11 +51,10 @@ COLLAPSE_METRICS = (
 
 
 def method_order(runs: list[RunRecord]) -> list[str]:
-    """The methods of ``runs``: the default ones first, then variants as they appear."""
+    """The methods of ``runs``: the default ones first, then variants as they appear (no
+    ddpg where it was not trained: ``--methods none`` compares variants alone)."""
     seen = list(dict.fromkeys(r.method for r in runs))
-    return [m for m in METHODS if m in seen or m == BASELINE] + [
-        m for m in seen if m not in METHODS
-    ]
+    return [m for m in METHODS if m in seen] + [m for m in seen if m not in METHODS]
 
 
 @dataclass
@@ -216,7 +215,7 @@ SEED_FIGURES = {
 def _seed_figures(run: RunRecord, grid: np.ndarray, threshold: float | None, config) -> dict:
     """One run's per-seed figures (``inf`` where it never got there, NaN where not measured)."""
     nan = math.nan
-    reach = math.inf
+    reach = nan  # no plateau (ddpg not trained): not measured
     if threshold is not None:
         hit = first_step_reaching(band([run.reward], grid), threshold, config.reach_min_step)
         reach = math.inf if hit is None else float(hit)
@@ -259,9 +258,8 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
         for m in methods
     }
     plateau = threshold = None
-    ddpg = bands[BASELINE]["reward"]
-    finite = np.isfinite(ddpg.mean)
-    if finite.any():
+    ddpg = bands[BASELINE]["reward"] if BASELINE in bands else None
+    if ddpg is not None and np.isfinite(ddpg.mean).any():
         plateau = float(np.nanmax(ddpg.mean))
         span = plateau - float(np.nanmin(ddpg.mean))
         threshold = plateau - config.reach_tolerance * span
@@ -277,7 +275,7 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
         else first_step_holding(bands[m]["reward"], threshold, config.reach_min_step)
         for m in methods
     }
-    base = steps_to_reach[BASELINE]
+    base = steps_to_reach.get(BASELINE)
 
     def per_baseline(steps: dict[str, int | None]) -> dict[str, float | None]:
         """Each method's steps divided by ddpg's steps to reach (None where either is)."""
@@ -318,6 +316,11 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
     )
 
 
+def _measured(values: list[float]) -> list[float]:
+    """The seeds' values without the NaNs of figures not measured (``inf``, never, stays)."""
+    return [v for v in values if not math.isnan(v)]
+
+
 def _spread(by_method: dict[str, list[RunRecord]], grid, threshold, config) -> dict:
     """Per-seed figures, their medians and intervals, the ratio's interval, curve minima."""
     figures = {}
@@ -325,14 +328,13 @@ def _spread(by_method: dict[str, list[RunRecord]], grid, threshold, config) -> d
         per_run = [_seed_figures(r, grid, threshold, config) for r in rs]
         figures[m] = {name: [f[name] for f in per_run] for name in SEED_FIGURES}
     intervals = {
-        m: {
-            name: median_interval([v for v in values if not math.isnan(v)])
-            for name, values in f.items()
-        }
+        m: {name: median_interval(_measured(values)) for name, values in f.items()}
         for m, f in figures.items()
     }
-    base = figures.get(BASELINE, {}).get("reach", [])
-    ratios = {m: ratio_interval(f["reach"], base) for m, f in figures.items() if m != BASELINE}
+    base = _measured(figures.get(BASELINE, {}).get("reach", []))
+    ratios = {
+        m: ratio_interval(_measured(f["reach"]), base) for m, f in figures.items() if m != BASELINE
+    }
     curve_min = {}
     for m, rs in by_method.items():
         b = band([r.reward for r in rs], grid)

@@ -120,15 +120,21 @@ def _selection_rounds(runs: list[RunRecord]) -> list[str]:
 
 def _across_seeds(world: str, summary: Summary, methods: list[str]) -> list[str]:
     """Medians over seeds with 95% bootstrap intervals, whether each method can be told
-    apart from ddpg, and the served actor's targets seed by seed."""
+    apart from ddpg (where ddpg was trained), and the served actor's targets seed by seed."""
     iv = summary.intervals
+    base_iv = iv.get(BASELINE, {})
     lines = [
         "",
         "## Across seeds: median and 95% bootstrap interval",
         "",
         "Each cell is the median over seeds, with the 95% percentile interval of that median "
         "over 10,000 seed resamples in brackets (`never`: a seed that did not get there counts "
-        "as never). *Not distinguishable* means the method's interval overlaps ddpg's.",
+        "as never)."
+        + (
+            " *Not distinguishable* means the method's interval overlaps ddpg's."
+            if BASELINE in methods
+            else ""
+        ),
         "",
         "| figure | " + " | ".join(methods) + " |",
         "|---|" + "---|" * len(methods),
@@ -140,16 +146,20 @@ def _across_seeds(world: str, summary: Summary, methods: list[str]) -> list[str]
         cells = []
         for m in methods:
             cell = fmt_interval(iv[m].get(key), digits)
-            mine, base = iv[m].get(key), iv[BASELINE].get(key)
+            mine, base = iv[m].get(key), base_iv.get(key)
             if m != BASELINE and mine and base and mine.overlaps(base):
                 cell += ", not distinguishable"
             cells.append(cell)
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    ratio_cells = ["1"] + [fmt_interval(summary.ratio_intervals.get(m), 2) for m in methods[1:]]
-    lines.append(
-        f"| median steps to reach over ddpg's (target <= {TARGET_RATIO}, upper end <= "
-        f"{TARGET_RATIO_HIGH}) | " + " | ".join(ratio_cells) + " |"
-    )
+    if BASELINE in methods:
+        ratio_cells = [
+            "1" if m == BASELINE else fmt_interval(summary.ratio_intervals.get(m), 2)
+            for m in methods
+        ]
+        lines.append(
+            f"| median steps to reach over ddpg's (target <= {TARGET_RATIO}, upper end <= "
+            f"{TARGET_RATIO_HIGH}) | " + " | ".join(ratio_cells) + " |"
+        )
     minima = [
         "n/a" if summary.curve_min.get(m) is None
         else f"{summary.curve_min[m][0]:.2f} at step {summary.curve_min[m][1]:,}"
@@ -267,27 +277,28 @@ def render(
         return {m: values[m] is not None and values[m] <= limit for m in others}
 
     others = [m for m in methods if m != BASELINE]
-    reach, ratios = summary.steps_to_reach, summary.ratios
-    row(
-        f"steps to reach ddpg's plateau ({_fmt(summary.threshold, 2)} per step)",
-        [_fmt(reach[m]) for m in methods],
-    )
-    row(
-        "ratio of steps to ddpg's",
-        ["1"] + [_fmt(ratios[m], 2) for m in others],
-        f"<= {TARGET_RATIO}",
-        verdict(at_most(ratios, TARGET_RATIO)),
-    )
-    row(
-        "steps after which it holds ddpg's plateau to the end",
-        [_fmt(summary.steps_to_hold[m]) for m in methods],
-    )
-    row(
-        "ratio of those steps to ddpg's steps to reach",
-        ["-"] + [_fmt(summary.hold_ratios[m], 2) for m in others],
-        f"(stricter; <= {TARGET_RATIO})",
-        verdict(at_most(summary.hold_ratios, TARGET_RATIO)),
-    )
+    if BASELINE in methods:  # the plateau is ddpg's: without its runs there is none
+        reach, ratios = summary.steps_to_reach, summary.ratios
+        row(
+            f"steps to reach ddpg's plateau ({_fmt(summary.threshold, 2)} per step)",
+            [_fmt(reach[m]) for m in methods],
+        )
+        row(
+            "ratio of steps to ddpg's",
+            ["1" if m == BASELINE else _fmt(ratios[m], 2) for m in methods],
+            f"<= {TARGET_RATIO}",
+            verdict(at_most(ratios, TARGET_RATIO)),
+        )
+        row(
+            "steps after which it holds ddpg's plateau to the end",
+            [_fmt(summary.steps_to_hold[m]) for m in methods],
+        )
+        row(
+            "ratio of those steps to ddpg's steps to reach",
+            ["-" if m == BASELINE else _fmt(summary.hold_ratios[m], 2) for m in methods],
+            f"(stricter; <= {TARGET_RATIO})",
+            verdict(at_most(summary.hold_ratios, TARGET_RATIO)),
+        )
     free = summary.collision_free
 
     def median_of(found_by_seed: dict[str, list], method: str, key: str):

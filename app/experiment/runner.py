@@ -57,7 +57,7 @@ NO_METHODS = "none"
 def parse_methods(text: str) -> tuple[Method, ...]:
     """``ddpg,td3fd`` from the command line: a subset of :data:`METHODS`, ddpg included;
     ``none`` trains only the ``--variant`` ones (a comparison of variants on one recording,
-    where ddpg's plateau is not needed: the page's ddpg column and ratios stay empty)."""
+    where ddpg's plateau is not needed: the page has no ddpg column and no ratios)."""
     if text.strip() == NO_METHODS:
         return ()
     names = [n.strip() for n in text.split(",") if n.strip()]

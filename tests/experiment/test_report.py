@@ -358,7 +358,7 @@ def test_a_page_of_variants_alone_has_no_plateau_and_no_ratios(tmp_path):
         for seed in range(3)
     ]
     s = summarize(data)
-    assert s.methods == ["ddpg", "a", "b"]
+    assert s.methods == ["a", "b"]
     assert s.plateau is None and s.ratios == {"a": None, "b": None}
     figures = write_figures("cluttered", s, data, tmp_path)
     text = render(
@@ -367,3 +367,8 @@ def test_a_page_of_variants_alone_has_no_plateau_and_no_ratios(tmp_path):
     )  # fmt: skip
     assert "not trained here; none here." in text
     assert "| a | 0 | 0 | 5,000 |" in text
+    assert "| figure | a | b | target | met |" in text  # no empty ddpg column
+    assert "| figure | a | b |\n" in text
+    assert "ddpg's plateau (" not in text and "over ddpg's" not in text
+    assert "not distinguishable" not in text.lower()
+    assert "| ddpg |" not in text  # nor a ddpg row in the served-target or per-seed tables
