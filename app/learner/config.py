@@ -615,7 +615,10 @@ DEFAULT_PRESET_REASON = (
     "an obstacle), whose served actors had 0 collisions in 500 final cluttered missions at 5 "
     "seeds against 15 without them; session 25 added a gradient step every 2 own steps instead "
     "of every 5, whose served actors met issue 13's cluttered target on all 5 seeds (3 "
-    "without it); against ddpg the 95% intervals overlap"
+    "without it); in the corridor (session 26, 5 seeds, 3,000 expert keyboard steps) its served "
+    "actors arrived in 91-99 of 100 final missions, where ddpg's arrived on 1 seed of 5 (the "
+    "95% intervals of the median apart); in the cluttered world it has not run beside ddpg "
+    "since session 23, whose intervals against ddpg overlapped"
 )
 
 
