@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from app.experiment.report import RunRecord, Summary, band  # noqa: E402
+from app.experiment.report import METHODS, RunRecord, Summary, band  # noqa: E402
 
 LABELS = {
     "ddpg": "DDPG (uniform replay, no demos)",
@@ -25,12 +25,18 @@ LABELS = {
 """Legend text of the default methods; a variant is labelled with its name."""
 EARLY_STEPS = 8000
 """The collapse figure's horizon."""
-PALETTE = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
+METHOD_COLOURS = dict(zip(METHODS, ("tab:blue", "tab:red", "tab:green", "tab:purple"), strict=True))
+"""A default method's colour, the same on every page (ddpg blue, ddpgfd red)."""
+VARIANT_COLOURS = ("tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+"""The variants' colours, in the page's order; none is a default method's, so a page of
+variants alone (``--methods none``) does not draw its first variant in ddpg's blue."""
 
 
 def _styles(methods: list[str]) -> dict[str, tuple[str, str]]:
-    """(colour, label) per method, in the summary's order (ddpg blue, ddpgfd red)."""
-    return {m: (PALETTE[i % len(PALETTE)], LABELS.get(m, m)) for i, m in enumerate(methods)}
+    """(colour, label) per method, in the summary's order."""
+    variants = [m for m in methods if m not in METHOD_COLOURS]
+    colours = {m: VARIANT_COLOURS[i % len(VARIANT_COLOURS)] for i, m in enumerate(variants)}
+    return {m: (METHOD_COLOURS.get(m) or colours[m], LABELS.get(m, m)) for m in methods}
 
 
 def write_figures(world: str, summary: Summary, runs: list[RunRecord], out: Path) -> list[Path]:

@@ -372,3 +372,16 @@ def test_a_page_of_variants_alone_has_no_plateau_and_no_ratios(tmp_path):
     assert "ddpg's plateau (" not in text and "over ddpg's" not in text
     assert "not distinguishable" not in text.lower()
     assert "| ddpg |" not in text  # nor a ddpg row in the served-target or per-seed tables
+
+
+def test_a_method_keeps_its_colour_and_variants_never_take_a_default_ones():
+    """ddpg is blue on every page; on a page of variants alone (``--methods none``) the
+    first variant is not drawn in ddpg's blue, and no two methods share a colour."""
+    from app.experiment.figures import METHOD_COLOURS, _styles
+
+    full = _styles(["ddpg", "ddpgfd", "near", "rate"])
+    alone = _styles(["near", "rate"])
+    assert full["ddpg"][0] == "tab:blue" and full["ddpgfd"][0] == "tab:red"
+    assert alone["near"][0] == full["near"][0]
+    assert not {c for c, _ in alone.values()} & set(METHOD_COLOURS.values())
+    assert len({c for c, _ in full.values()}) == 4
