@@ -80,6 +80,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "training them again: they learn the same whatever demonstrations a pool holds",
     )  # fmt: skip
     parser.add_argument(
+        "--train-seeds", default=None, metavar="LIST",
+        help="train only these of the --seeds (0-based, e.g. 2,3) this time; the page reports "
+        "every run that has trained and names the others as not run",
+    )  # fmt: skip
+    parser.add_argument(
         "--report-only", action="store_true", help="rewrite the results from what is in the pool"
     )
 
@@ -136,6 +141,9 @@ def run(args: argparse.Namespace) -> int:
         variants=tuple(runner.parse_variant(v) for v in args.variants),
         base_methods=runner.parse_methods(args.methods),
         baseline_from=args.baseline_from.resolve() if args.baseline_from else None,
+        train_seeds=None
+        if args.train_seeds is None
+        else _parse_train_seeds(args.train_seeds, args.seeds or seeds),
     )
     if not config.methods:
         raise ValueError("--methods none trains only the variants: give at least one --variant")
@@ -183,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
         and not args.overrides
         else f"{args.mode} (custom)",
         # the command that produces these figures (a --report-only rewrite shows the same)
-        command="navcoach " + shlex.join(a for a in sys.argv[1:] if a != "--report-only"),
+        command="navcoach " + shlex.join(_page_command(sys.argv[1:])),
         machine=f"{machine} (this page's); this experiment's learners: {config.jobs} at once",
         measured=dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         demos=demos,
@@ -213,3 +221,28 @@ def _baseline_text(config) -> str | None:
             "figure that needs its plateau (the steps to reach it, the ratios)"
         )
     return None
+
+
+def _parse_train_seeds(text: str, seeds: int) -> tuple[int, ...]:
+    try:
+        chosen = tuple(dict.fromkeys(int(x) for x in text.split(",")))
+    except ValueError:
+        raise ValueError(f"--train-seeds takes seeds separated by commas, got {text!r}") from None
+    outside = [s for s in chosen if not 0 <= s < seeds]
+    if outside:
+        raise ValueError(f"--train-seeds {outside[0]}: the seeds are 0 to {seeds - 1}")
+    return chosen
+
+
+def _page_command(argv: list[str]) -> list[str]:
+    """The command that rewrites the whole page: without ``--report-only`` and without
+    ``--train-seeds`` (which only said what one start trained)."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--train-seeds":
+            skip = True
+        elif a != "--report-only" and not a.startswith("--train-seeds="):
+            out.append(a)
+    return out

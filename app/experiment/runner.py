@@ -147,6 +147,11 @@ class ExperimentConfig:
     per seed in every pool of sessions 6-8: docs/results/README.md), and a crowd experiment
     needs a pool of its own, so without this every crowd mix or dose trains its baseline anew:
     3 of its 6 runs at 3 seeds."""
+    train_seeds: tuple[int, ...] | None = None
+    """Train only these seeds' runs this time (None: every seed). The page still reports
+    every run of the experiment that has trained and names the others as not run: an
+    experiment split over sessions or machines, or a control added for the seeds where a
+    variant failed, without training the rest again."""
     status_every_s: float = 15.0
 
     @property
@@ -339,6 +344,8 @@ def train_all(config: ExperimentConfig, pool: Pool, jobs: list[Job]) -> None:
     Ctrl-C asks every learner to stop cleanly (checkpoint saved) and re-raises."""
     jobs = [j for j in jobs if not j.borrowed]
     todo = [j for j in jobs if pool.get_run(j.run_id)["status"] != "finished"]
+    if config.train_seeds is not None:
+        todo = [j for j in todo if j.seed in config.train_seeds]
     running: list[Job] = []
     failed: list[str] = []
     last_status = 0.0

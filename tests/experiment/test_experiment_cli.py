@@ -158,6 +158,60 @@ def test_bad_demonstrations_are_refused(tmp_path, demos, message, capsys):
     assert message in _refused(argv, capsys)
 
 
+@pytest.mark.parametrize(
+    ("chosen", "message"),
+    [("5", "--train-seeds 5: the seeds are 0 to 4"), ("2,x", "separated by commas, got '2,x'")],
+)
+def test_bad_train_seeds_are_refused(tmp_path, chosen, message, capsys):
+    argv = ["--world", "cluttered", "--seeds", "5", "--train-seeds", chosen,
+            "--data-dir", str(tmp_path)]  # fmt: skip
+    assert message in _refused(argv, capsys)
+
+
+def test_train_seeds_trains_only_those_and_the_page_command_leaves_them_out(tmp_path, monkeypatch):
+    """A control added for the seeds where a variant failed: only its chosen seeds' learners
+    start (the stand-in learner ends its run as a real one does); the rest stay unstarted."""
+    from app.experiment import cli, runner
+
+    pool = Pool.from_url(f"sqlite:///{tmp_path / 'navcoach.db'}")
+    pool.upgrade()
+    started = []
+
+    def learner(config, job):
+        started.append(job.seed)
+        pool.heartbeat(job.run_id, "finished", step=config.steps)
+        return subprocess.Popen([sys.executable, "-c", "pass"])
+
+    monkeypatch.setattr(runner, "_start_learner", learner)
+    config = ExperimentConfig(
+        "corridor", 5, 100, tmp_path, jobs=2, train_seeds=(3, 1), status_every_s=0.0,
+        base_methods=(), variants=(parse_variant("near=td3fd-crowd"),),
+    )  # fmt: skip
+    try:
+        runner.train_all(config, pool, find_or_create_runs(config, pool))
+        assert sorted(started) == [1, 3]
+        statuses = {r["config"]["seed"]: r["status"] for r in pool.list_runs()}
+        assert statuses == {
+            0: "starting",
+            1: "finished",
+            2: "starting",
+            3: "finished",
+            4: "starting",
+        }
+    finally:
+        pool.close()
+    argv = [
+        "experiment",
+        "--seeds",
+        "5",
+        "--train-seeds",
+        "1,3",
+        "--train-seeds=2",
+        "--report-only",
+    ]
+    assert cli._page_command(argv) == ["experiment", "--seeds", "5"]
+
+
 def test_a_crowd_experiment_is_kept_apart_from_a_scripted_one(tmp_path):
     scripted = ExperimentConfig("cluttered", 5, 25_000, tmp_path)
     crowd = ExperimentConfig("cluttered", 5, 25_000, tmp_path, crowd_mix=parse_demos("crowd"))
