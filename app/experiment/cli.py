@@ -198,6 +198,7 @@ def run(args: argparse.Namespace) -> int:
         summary=summary,
         runs=records,
         not_run=[f"{r.method} seed {r.seed}" for r in not_run],
+        planned_seeds=config.seeds,
         figures=figures,
         report=report,
         variants={m.name: m.describe() for m in config.variants},

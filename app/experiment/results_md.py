@@ -118,7 +118,9 @@ def _selection_rounds(runs: list[RunRecord]) -> list[str]:
     return lines
 
 
-def _across_seeds(world: str, summary: Summary, methods: list[str]) -> list[str]:
+def _across_seeds(
+    world: str, summary: Summary, methods: list[str], planned_seeds: int | None
+) -> list[str]:
     """Medians over seeds with 95% bootstrap intervals, whether each method can be told
     apart from ddpg (where ddpg was trained), and the served actor's targets seed by seed."""
     iv = summary.intervals
@@ -166,12 +168,15 @@ def _across_seeds(world: str, summary: Summary, methods: list[str]) -> list[str]
         for m in methods
     ]  # fmt: skip
     lines.append("| lowest point of the seed-mean reward curve | " + " | ".join(minima) + " |")
-    lines += ["", *_served_targets(world, summary, methods)]
+    lines += ["", *_served_targets(world, summary, methods, planned_seeds)]
     return lines
 
 
-def _served_targets(world: str, summary: Summary, methods: list[str]) -> list[str]:
-    """Issue 13's per-seed targets for the served actor, method by method."""
+def _served_targets(
+    world: str, summary: Summary, methods: list[str], planned_seeds: int | None
+) -> list[str]:
+    """Issue 13's per-seed targets for the served actor, method by method. The target is
+    every one of ``planned_seeds``, so a method with seeds not yet run has not met it."""
     if world not in SERVED_TARGETS:
         return []
     need, share_in, share_out = SERVED_TARGETS[world]
@@ -197,7 +202,9 @@ def _served_targets(world: str, summary: Summary, methods: list[str]) -> list[st
                 good = good and f["final_arrivals"][i] >= share_in * n
                 good = good and f["final_collisions"][i] <= share_out * n
             ok.append(good)
-        lines.append(f"| {m} | {sum(ok)} of {len(ok)} | {'yes' if ok and all(ok) else 'no'} |")
+        missing = max(0, (planned_seeds or 0) - len(ok))
+        count = f"{sum(ok)} of {len(ok)}" + (f" ({missing} not run)" if missing else "")
+        lines.append(f"| {m} | {count} | {'yes' if ok and all(ok) and not missing else 'no'} |")
     return lines
 
 
@@ -215,6 +222,7 @@ def render(
     report: ReportConfig,
     variants: dict[str, str] | None = None,
     not_run: list[str] | None = None,
+    planned_seeds: int | None = None,
     demo_text: str = "scripted steps recorded through the game websocket (the stand-in for "
     "the paper's human players; labelled `scripted`)",
     baseline_text: str | None = None,
@@ -223,7 +231,8 @@ def render(
     """``variants`` maps an ablation's name to what it changes (shown under the definitions);
     ``baseline_text`` says where the methods without demonstrations come from when they were
     not trained in this experiment's pool (``--baseline-from``); ``title`` is the page's name
-    where it is more than the world's (a crowd page adds its mix and dose)."""
+    where it is more than the world's (a crowd page adds its mix and dose); ``planned_seeds``
+    is the experiment's seeds per method, of which ``not_run`` names the ones not trained yet."""
     methods = summary.methods
     seeds = sorted({r.seed for r in runs})
     missions = max((e["missions"] for r in runs for e in r.evals), default=0)
@@ -312,7 +321,7 @@ def render(
     free_wall = {m: median_of(free, m, "wall_s") for m in methods}
     row(
         f"first evaluation with no collision in its {missions} missions, median step over seeds",
-        [_fmt(free_steps[m]) for m in methods],
+        [_fmt(free_steps[m], 0) for m in methods],
         f"<= {TARGET_STEPS:,} steps",
         verdict(at_most(free_steps, TARGET_STEPS)),
     )
@@ -361,7 +370,7 @@ def render(
             for m in methods
         ],
     )
-    lines += _across_seeds(world, summary, methods)
+    lines += _across_seeds(world, summary, methods, planned_seeds)
     lines += [
         "",
         "## Per seed",

@@ -385,3 +385,31 @@ def test_a_method_keeps_its_colour_and_variants_never_take_a_default_ones():
     assert alone["near"][0] == full["near"][0]
     assert not {c for c, _ in alone.values()} & set(METHOD_COLOURS.values())
     assert len({c for c, _ in full.values()}) == 4
+
+
+def test_the_served_target_is_not_met_while_seeds_are_not_run():
+    """Issue 13's corridor target is every seed of the experiment: a control trained on 2 of
+    its 5 seeds (``--train-seeds``) that meets it on both has not met it."""
+    from app.experiment.report import ReportConfig
+
+    data = [r for r in served_runs(separated=True) if r.method == "ddpg" or r.seed < 2]
+    page = {
+        planned: render(
+            world="corridor",
+            mode="quick",
+            command="c",
+            machine="m",
+            measured="now",
+            demos=1,
+            summary=summarize(data),
+            runs=data,
+            figures=[],
+            report=ReportConfig(),
+            planned_seeds=planned,
+        )  # fmt: skip
+        for planned in (2, 5)
+    }
+    assert "| td3fd | 2 of 2 | yes |" in page[2]
+    assert "| td3fd | 2 of 2 (3 not run) | no |" in page[5]
+    assert "| ddpg | 0 of 5 | no |" in page[5]
+    assert "median step over seeds | 20,000 | 5,000 |" in page[5]  # whole steps, not 5,000.0
