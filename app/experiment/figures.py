@@ -27,7 +27,7 @@ EARLY_STEPS = 8000
 """The collapse figure's horizon."""
 METHOD_COLOURS = dict(zip(METHODS, ("tab:blue", "tab:red", "tab:green", "tab:purple"), strict=True))
 """A default method's colour, the same on every page (ddpg blue, ddpgfd red)."""
-VARIANT_COLOURS = ("tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+VARIANT_COLOURS = ("tab:orange", "tab:cyan", "tab:pink", "tab:olive", "tab:brown")
 """The variants' colours, in the page's order; none is a default method's, so a page of
 variants alone (``--methods none``) does not draw its first variant in ddpg's blue."""
 
