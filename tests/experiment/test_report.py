@@ -406,7 +406,7 @@ def test_the_served_target_is_not_met_while_seeds_are_not_run():
             figures=[],
             report=ReportConfig(),
             planned_seeds=planned,
-        )  # fmt: skip
+        )
         for planned in (2, 5)
     }
     assert "| td3fd | 2 of 2 | yes |" in page[2]
