@@ -358,9 +358,9 @@ def test_sigterm_stops_the_learners_with_a_checkpoint(tmp_path):
     data = tmp_path / "exp"
     argv = [
         sys.executable, "-m", "app.cli", "experiment", "--world", "cluttered",
-        "--seeds", "1", "--steps", "100000", "--eval-every", "100000", "--demos", "100",
+        "--seeds", "1", "--steps", "100000", "--eval-every", "100000",
         "--jobs", "2", "--data-dir", str(data), "--out", str(tmp_path / "results"),
-        "--methods", "ddpg,ddpgfd",
+        "--methods", "ddpg,td3",
         "--set", "hidden=16", "--set", "batch_size=16", "--set", "learning_starts=50",
         "--set", "heartbeat_s=0.5",
     ]  # fmt: skip
@@ -389,6 +389,7 @@ def test_sigterm_stops_the_learners_with_a_checkpoint(tmp_path):
             proc.kill()
     assert proc.returncode == 130, err[-3000:]
     assert "stopping learners" in err
+    assert "no method here learns from demonstrations: nothing to record" in err
     pool = Pool.from_url(f"sqlite:///{data / 'navcoach.db'}")
     try:
         runs = pool.list_runs()
