@@ -48,3 +48,13 @@ def test_a_run_without_checkpoints_is_a_clear_error(tmp_path):
     done = run_script("timeouts", tmp_path, run_id)
     assert done.returncode == 1
     assert f"run {run_id} has no checkpoint" in done.stderr
+
+
+def test_step_drives_another_checkpoint_and_refuses_one_the_run_lacks(tmp_path):
+    run_id = finished_ddpg_run(tmp_path, "corridor")  # checkpoints at 40 and 80
+    done = run_script("timeouts", tmp_path, run_id, "--missions", 1, "--step", 40)
+    assert done.returncode == 0, done.stderr
+    assert f"run {run_id}, checkpoint at step 40 (corridor)" in done.stdout
+    bad = run_script("timeouts", tmp_path, run_id, "--missions", 1, "--step", 50)
+    assert bad.returncode == 2
+    assert f"--step 50: run {run_id} has checkpoints at 40, 80" in bad.stderr
