@@ -168,8 +168,8 @@ def run(args: argparse.Namespace) -> int:
         demos = pool.counts_by_source(config.world).get(config.demo_source, 0)
         jobs = runner.find_or_create_runs(config, pool, baseline)
         if not args.report_only:
-            # a ddpg/td3-only experiment waited a real-time recording it never used
-            if any(job.method.uses_demos and not job.borrowed for job in jobs):
+            # recording runs in real time: none when nothing trained here learns from it
+            if any(job.method.uses_demos for job in jobs):
                 demos = recording.record_demonstrations(config, pool)
                 recording.exclude_personas(config, pool)
             else:
