@@ -86,6 +86,18 @@ class LearnerConfig:
     metric) are in scaled units."""
     tau: float = 0.01
     """Soft target update rate (released code: 0.01)."""
+    actor_average_tau: float = 0.0
+    """Rate of a running average of the actor's weights (Polyak averaging of the policy; SWA
+    for deep RL, Nikishin et al. 2018, "Improving stability in deep reinforcement learning with
+    weight averaging"), moved once per actor step as ``average <- average + max(rate, 1/k) x
+    (actor - average)`` on the k-th step, so it starts as a plain mean of the steps so far. The
+    checkpoints hold, and the evaluations drive, the average; self-play explores with the
+    actor itself, so training is what it would be without it. Why: one gradient step moves the
+    actor's answer near a wall, and a checkpoint is a snapshot taken wherever it was; an average
+    over a window of steps is what the critic has been rating lately. 0.003 is a window of
+    about 330 actor steps: 1,300 own steps at ``td3fd-crowd``'s 0.5 updates a step and delay
+    2, half a checkpoint interval (the target actor's tau 0.01 is 400 own steps). 0 is off:
+    the checkpoints hold the actor as it is."""
     batch_size: int = 512
     """Transitions per gradient step (released code: 512)."""
     updates_per_step: float = 0.2
@@ -438,6 +450,7 @@ class LearnerConfig:
         for name in (
             "gamma",
             "tau",
+            "actor_average_tau",
             "per_beta0",
             "demo_quality_min",
             "demo_share_max",

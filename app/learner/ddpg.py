@@ -65,6 +65,11 @@ class DDPGAgent:
             for _ in range(2 if config.twin_critics else 1)
         ]
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        # what checkpoints hold and evaluations drive (``actor_average_tau``; the actor if 0)
+        self.actor_average = (
+            copy.deepcopy(self.actor).requires_grad_(False) if config.actor_average_tau else None
+        )
+        self.averaged_steps = 0
         self.critic_targets = [copy.deepcopy(c).requires_grad_(False) for c in self.critics]
         self.actor_opt = _adam(list(self.actor.parameters()), config.actor_lr)
         self.critic_opt = _adam([p for c in self.critics for p in c.parameters()], config.critic_lr)
@@ -85,11 +90,35 @@ class DDPGAgent:
     def critic_target(self) -> Critic:
         return self.critic_targets[0]
 
+    @property
+    def served_actor(self) -> Actor:
+        """The actor a checkpoint holds: the running average with ``actor_average_tau``."""
+        return self.actor if self.actor_average is None else self.actor_average
+
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """The deterministic action for one observation."""
+        """The deterministic action for one observation (the actor that explores)."""
+        return self._act(self.actor, obs)
+
+    @torch.no_grad()
+    def act_served(self, obs: np.ndarray) -> np.ndarray:
+        """The same from :attr:`served_actor` (what evaluations drive)."""
+        return self._act(self.served_actor, obs)
+
+    def _act(self, actor: Actor, obs: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
-        return self.actor(x)[0].cpu().numpy()
+        return actor(x)[0].cpu().numpy()
+
+    @torch.no_grad()
+    def average_actor(self) -> None:
+        """Move the running average towards the actor after an actor step (no-op when off)."""
+        if self.actor_average is None:
+            return
+        self.averaged_steps += 1
+        rate = max(self.config.actor_average_tau, 1.0 / self.averaged_steps)
+        torch._foreach_lerp_(
+            list(self.actor_average.parameters()), list(self.actor.parameters()), rate
+        )
 
     def update(self, batch: Batch) -> UpdateStats:
         """One gradient step on ``batch`` (CPU tensors from the replay buffer)."""
@@ -109,6 +138,14 @@ class DDPGAgent:
             "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
             "updates": self.updates,
+            **(
+                {}
+                if self.actor_average is None
+                else {
+                    "actor_average": self.actor_average.state_dict(),
+                    "averaged_steps": self.averaged_steps,
+                }
+            ),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -129,3 +166,6 @@ class DDPGAgent:
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.updates = int(state["updates"])
+        if self.actor_average is not None:  # a state saved without it starts it at the actor
+            self.actor_average.load_state_dict(state.get("actor_average", state["actor"]))
+            self.averaged_steps = int(state.get("averaged_steps", 0))

@@ -569,7 +569,7 @@ class Trainer:
         eval_results = None
         if run_eval and self.config.eval_missions > 0:
             result = evaluate(
-                self.agent.act,
+                self.agent.act_served,
                 self.world,
                 self.config.eval_missions,
                 env_config=self.env_config,
@@ -607,7 +607,12 @@ class Trainer:
             "seed": self.seed,
         }
         path = ckpt.save_checkpoint(
-            self.checkpoint_root, self.run_id, self.env_steps, self.agent.actor, card, state
+            self.checkpoint_root,
+            self.run_id,
+            self.env_steps,
+            self.agent.served_actor,
+            card,
+            state,
         )
         self.pool.add_checkpoint(
             self.run_id,

@@ -228,6 +228,7 @@ def _after_actor_step(agent: DDPGAgent) -> None:
     agent.actor_opt.step()
     for target_params, params in agent.target_pairs:
         soft_update(target_params, params, agent.config.tau)
+    agent.average_actor()
 
 
 def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:

@@ -107,9 +107,9 @@ def finished_ddpg_run(data_dir, world: str, steps: int = 80) -> int:
     return run_id
 
 
-def finished_run_with_selection(data_dir: Path) -> int:
+def finished_run_with_selection(data_dir: Path, **overrides) -> int:
     """A real ddpg run with 3 evaluated checkpoints, a 2-candidate selection round of 2 missions
-    and a final evaluation of 2, as the trainer ends every run."""
+    and a final evaluation of 2, as the trainer ends every run (``overrides``: more settings)."""
     from app.storage.pool import Pool
     from tests.learner.test_trainer import make_trainer
 
@@ -117,7 +117,12 @@ def finished_run_with_selection(data_dir: Path) -> int:
     pool.upgrade()
     run_id = pool.create_run("cluttered", "ddpg", {"method": "ddpg", "seed": 0})
     config = tiny_config(
-        "ddpg", checkpoint_every=40, eval_every=40, selection_candidates=2, selection_missions=2
+        "ddpg",
+        checkpoint_every=40,
+        eval_every=40,
+        selection_candidates=2,
+        selection_missions=2,
+        **overrides,
     )
     status = make_trainer(pool, run_id, "ddpg", config, 120, 0, data_dir / "ckpt").run()
     pool.heartbeat(run_id, status)  # as the learner process ends a run

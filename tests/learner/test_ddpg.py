@@ -231,6 +231,51 @@ def test_state_dict_round_trip():
     assert b.updates == 1
 
 
+@pytest.mark.parametrize("fast_path", [True, False])
+def test_the_averaged_actor_is_the_mean_of_the_actor_steps_then_a_running_average(fast_path):
+    """``actor_average_tau``: the k-th actor step moves the average by max(tau, 1/k), so with
+    a rate below 1/3 three steps leave the plain mean, and a fourth step at 1/4 < tau = 0.3
+    moves it by 0.3. Critic-only steps (policy delay 2) leave it alone."""
+    config = TINY.replace(actor_average_tau=0.3, policy_delay=2, fast_path=fast_path)
+    agent = DDPGAgent(config, seed=0)
+    snapshots = []
+    for i in range(8):
+        agent.update(random_batch(seed=i))
+        if i % 2 == 0:  # an actor step
+            snapshots.append([p.detach().clone() for p in agent.actor.parameters()])
+    assert agent.averaged_steps == 4
+    want = [sum(ps) / 3 for ps in zip(*snapshots[:3], strict=True)]
+    want = [w + 0.3 * (p - w) for w, p in zip(want, snapshots[3], strict=True)]
+    for w, got in zip(want, agent.actor_average.parameters(), strict=True):
+        np.testing.assert_allclose(got.numpy(), w.numpy(), rtol=1e-5, atol=1e-6)
+    obs = np.random.default_rng(0).random(28, dtype=np.float32)
+    assert not np.allclose(agent.act_served(obs), agent.act(obs))
+    assert agent.served_actor is agent.actor_average
+
+
+def test_without_averaging_the_served_actor_is_the_actor_and_the_state_has_no_average():
+    agent = DDPGAgent(TINY, seed=0)
+    agent.update(random_batch())
+    assert agent.served_actor is agent.actor and agent.actor_average is None
+    assert "actor_average" not in agent.state_dict()
+
+
+def test_the_average_survives_a_state_round_trip_and_an_older_state_starts_it_at_the_actor():
+    config = TINY.replace(actor_average_tau=0.01)
+    a = DDPGAgent(config, seed=0)
+    for i in range(3):
+        a.update(random_batch(seed=i))
+    b = DDPGAgent(config, seed=5)
+    b.load_state_dict(a.state_dict())
+    obs = np.random.default_rng(0).random(28, dtype=np.float32)
+    np.testing.assert_array_equal(a.act_served(obs), b.act_served(obs))
+    assert b.averaged_steps == 3
+    older = DDPGAgent(TINY, seed=0).state_dict()  # saved by a run without averaging
+    b.load_state_dict(older)
+    np.testing.assert_array_equal(b.act_served(obs), b.act(obs))
+    assert b.averaged_steps == 0
+
+
 def test_split_second_layer_equals_one_dense_layer_on_the_concatenation():
     critic = Critic(24)
     obs, a = torch.rand(9, 28), torch.rand(9, 2)

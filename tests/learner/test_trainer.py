@@ -345,3 +345,23 @@ def test_near_starts_make_up_the_share_of_self_play_episodes_asked_for(
     else:
         assert any(own) and not all(own)
         assert all(n for n, o in zip(near, own, strict=True) if not o)
+
+
+def test_with_actor_averaging_checkpoints_hold_and_evaluations_drive_the_average(
+    sqlite_pool, tmp_path
+):
+    """The exported actor is the running average, not the actor that explored; the state keeps
+    both, so a resumed run goes on averaging."""
+    config = tiny_config("td3fd", actor_average_tau=0.05)
+    run_id = sqlite_pool.create_run("cluttered", "td3fd", config.to_dict())
+    trainer = make_trainer(sqlite_pool, run_id, "td3fd", config, 120, 3, tmp_path / "ckpt")
+    evaluated, served = [], trainer.agent.act_served
+    trainer.agent.act_served = lambda obs: evaluated.append(obs) or served(obs)
+    assert trainer.run() == "finished"
+    assert evaluated  # the periodic evaluation at step 120 drove the average
+    obs = np.random.default_rng(0).random(28, dtype=np.float32)
+    exported = load_policy(sqlite_pool.checkpoints(run_id)[-1]["path"])
+    np.testing.assert_allclose(exported.act(obs), trainer.agent.act_served(obs), atol=1e-6)
+    assert not np.allclose(exported.act(obs), trainer.agent.act(obs), atol=1e-4)
+    state = load_state(latest_checkpoint(tmp_path / "ckpt", run_id))
+    assert state["agent"]["averaged_steps"] == trainer.agent.averaged_steps > 0
