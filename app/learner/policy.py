@@ -36,8 +36,10 @@ def model_card(
     preset: str | None,
     eval_results: dict | None = None,
     robot: RobotConfig | None = None,
+    actor_average_tau: float = 0.0,
 ) -> dict:
-    """Everything a user of the exported actor must know to feed it and read its output."""
+    """Everything a user of the exported actor must know to feed it and read its output, and
+    which weights it holds (``actor_average_tau``: a running average of the actor's)."""
     robot = robot or RobotConfig()
     return {
         "format": ACTOR_FORMAT,
@@ -57,6 +59,12 @@ def model_card(
         "preset": preset,
         "sim_version": SIM_VERSION,
         "eval_results": eval_results,
+        "weights": (
+            f"a running average of the actor's weights (actor_average_tau {actor_average_tau}), "
+            "which the evaluations drove; self-play explored with the actor itself"
+            if actor_average_tau
+            else "the actor's weights at this step"
+        ),
     }
 
 

@@ -588,6 +588,7 @@ class Trainer:
             preset=self.preset,
             eval_results=eval_results,
             robot=self.env_config.robot,
+            actor_average_tau=self.config.actor_average_tau,
         )
         state = {
             "agent": self.agent.state_dict(),

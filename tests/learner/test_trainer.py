@@ -78,6 +78,7 @@ def test_ddpgfd_run_learns_from_demos_and_records_everything(sqlite_pool, tmp_pa
     assert ckpts[1]["eval_results"]["missions"] == 1 and ckpts[0]["eval_results"] is None
     policy = load_policy(ckpts[-1]["path"])
     assert policy.card["steps"] == 240 and policy.card["preset"] == "ddpgfd"
+    assert policy.card["weights"] == "the actor's weights at this step"
     state = load_state(latest_checkpoint(tmp_path / "ckpt", run_id))
     assert state["config"] == config.to_dict() and state["env_steps"] == 240
 
@@ -363,5 +364,6 @@ def test_with_actor_averaging_checkpoints_hold_and_evaluations_drive_the_average
     exported = load_policy(sqlite_pool.checkpoints(run_id)[-1]["path"])
     np.testing.assert_allclose(exported.act(obs), trainer.agent.act_served(obs), atol=1e-6)
     assert not np.allclose(exported.act(obs), trainer.agent.act(obs), atol=1e-4)
+    assert exported.card["weights"].startswith("a running average of the actor's weights")
     state = load_state(latest_checkpoint(tmp_path / "ckpt", run_id))
     assert state["agent"]["averaged_steps"] == trainer.agent.averaged_steps > 0
