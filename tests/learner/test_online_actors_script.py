@@ -21,6 +21,8 @@ def test_online_actors_get_the_periodic_missions_and_the_end_of_run_without_touc
         got = checkpoint["eval_results"]
         assert row[1] == f"{got['arrivals']}/{got['collisions']}/{got['timeouts']}"
         assert sum(map(int, row[2].split("/"))) == 1  # one mission each (tiny_config)
+        assert all(0.0 <= float(d) <= 2.0 for d in row[3:5])  # |dv| |dw|, actions in [-1, 1]
+    assert any(float(d) > 0 for row in rows for d in row[3:5])  # the two actors differ
     served = next(line for line in done.stdout.splitlines() if line.startswith("averaged"))
     online = next(line for line in done.stdout.splitlines() if line.startswith("online:"))
     assert f"chooses step {pool.best_checkpoint(run_id=run_id)['step']}" in served
