@@ -97,7 +97,11 @@ class LearnerConfig:
     over a window of steps is what the critic has been rating lately. 0.003 is a window of
     about 330 actor steps: 1,300 own steps at ``td3fd-crowd``'s 0.5 updates a step and delay
     2, half a checkpoint interval (the target actor's tau 0.01 is 400 own steps). 0 is off:
-    the checkpoints hold the actor as it is."""
+    the checkpoints hold the actor as it is. Measured at 0.003 in the corridor (session 29,
+    seeds 0-3, each run against its own online actors, ``scripts/online-actors``): 3 of 4
+    seeds on issue 13's target against 2, but 345 against 357 on (arrivals - 5 x collisions)
+    in the final missions, the differences within the 20-mission draws; late in a run the two
+    actors nearly coincide, early the average lags. So no preset has it."""
     batch_size: int = 512
     """Transitions per gradient step (released code: 512)."""
     updates_per_step: float = 0.2
