@@ -61,8 +61,13 @@ async def _play_through_outage(base, app, tokens, outage) -> tuple[int, list[str
             seen.update(await asyncio.to_thread(_health, base))
             await asyncio.sleep(seconds - min(10, seconds / 2))
 
-    duration = outage.seconds + 12  # the queue is stored, and the HUD says so, after it
-    await asyncio.gather(break_it(), *(drive(c, duration, notices) for c in clients))
+    # the queue is stored, and the HUD says so, after it: the players drive on until they are
+    # told (a busy 2-core machine took more than 10 s after a 15 s PostgreSQL cut, session 29)
+    duration = outage.seconds + 12
+    await asyncio.gather(
+        break_it(),
+        *(drive(c, duration, notices, "storage_ok", duration + 30) for c in clients),
+    )
     writer = app.state.sessions.writer
     wait_for(lambda: writer.backlog().queued_steps == 0, timeout=60)
     return sum(c.states for c in clients), notices, seen

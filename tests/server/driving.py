@@ -14,10 +14,18 @@ DRAIN_S = 1.0
 """After the last input: long enough for the server's last states to arrive."""
 
 
-async def drive(client: GameClient, seconds: float, notices: list[str]) -> None:
-    """Hold keys for ``seconds`` (new missions as episodes end), then keep listening until
-    the robot has stopped, so ``client.states`` counts every step the server took."""
+async def drive(
+    client: GameClient,
+    seconds: float,
+    notices: list[str],
+    until_notice: str | None = None,
+    longest_s: float = 0.0,
+) -> None:
+    """Hold keys for ``seconds`` (new missions as episodes end), and on until this client has
+    been sent ``until_notice`` (at most ``longest_s`` in all), then keep listening until the
+    robot has stopped, so ``client.states`` counts every step the server took."""
     over = asyncio.Event()
+    mine: list[str] = []
 
     async def listen() -> None:
         while True:
@@ -26,11 +34,18 @@ async def drive(client: GameClient, seconds: float, notices: list[str]) -> None:
                 over.set()
             elif message["type"] == "notice" and "code" in message:
                 notices.append(message["code"])
+                mine.append(message["code"])
+
+    def driving() -> bool:
+        now = time.monotonic()
+        waiting = until_notice is not None and until_notice not in mine
+        return now < stop or (waiting and now < start + longest_s)
 
     listener = asyncio.create_task(listen())
-    stop = time.monotonic() + seconds
+    start = time.monotonic()
+    stop = start + seconds
     try:
-        while time.monotonic() < stop:
+        while driving():
             if over.is_set():
                 over.clear()
                 await client.send({"type": "new_mission"})
