@@ -103,9 +103,10 @@ def test_closing_the_tab_mid_episode_leaves_an_aborted_episode_with_its_steps(li
     asyncio.run(drive_then_leave())
     pool = app.state.pool
     episode = ended_episodes(pool, 1)[0]
-    # The last input stays fresh for 300 ms: a tick that runs before the close is read (a
-    # loaded machine) takes one more step, as a held key would.
-    assert episode["outcome"] == "aborted" and episode["steps"] in (5, 6)
+    # The last input stays fresh for input_timeout_s (300 ms, three 100 ms ticks): ticks that
+    # run before the close is read (a loaded machine; 7 steps were seen in session 29's CI)
+    # take up to three more steps, as a held key would.
+    assert episode["outcome"] == "aborted" and 5 <= episode["steps"] <= 8
     assert stored_transitions(pool) == episode["steps"]
     assert pool.leaderboard("cluttered") == []
 
