@@ -69,7 +69,6 @@ class DDPGAgent:
         self.actor_average = (
             copy.deepcopy(self.actor).requires_grad_(False) if config.actor_average_tau else None
         )
-        self.averaged_steps = 0
         self.critic_targets = [copy.deepcopy(c).requires_grad_(False) for c in self.critics]
         self.actor_opt = _adam(list(self.actor.parameters()), config.actor_lr)
         self.critic_opt = _adam([p for c in self.critics for p in c.parameters()], config.critic_lr)
@@ -111,11 +110,12 @@ class DDPGAgent:
 
     @torch.no_grad()
     def average_actor(self) -> None:
-        """Move the running average towards the actor after an actor step (no-op when off)."""
+        """Move the running average towards the actor after an actor step (no-op when off);
+        called before ``updates`` counts the step, so this is actor step k below."""
         if self.actor_average is None:
             return
-        self.averaged_steps += 1
-        rate = max(self.config.actor_average_tau, 1.0 / self.averaged_steps)
+        k = self.updates // self.config.policy_delay + 1
+        rate = max(self.config.actor_average_tau, 1.0 / k)
         torch._foreach_lerp_(
             list(self.actor_average.parameters()), list(self.actor.parameters()), rate
         )
@@ -141,10 +141,7 @@ class DDPGAgent:
             **(
                 {}
                 if self.actor_average is None
-                else {
-                    "actor_average": self.actor_average.state_dict(),
-                    "averaged_steps": self.averaged_steps,
-                }
+                else {"actor_average": self.actor_average.state_dict()}
             ),
         }
 
@@ -168,4 +165,3 @@ class DDPGAgent:
         self.updates = int(state["updates"])
         if self.actor_average is not None:  # a state saved without it starts it at the actor
             self.actor_average.load_state_dict(state.get("actor_average", state["actor"]))
-            self.averaged_steps = int(state.get("averaged_steps", 0))

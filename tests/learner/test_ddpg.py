@@ -243,7 +243,6 @@ def test_the_averaged_actor_is_the_mean_of_the_actor_steps_then_a_running_averag
         agent.update(random_batch(seed=i))
         if i % 2 == 0:  # an actor step
             snapshots.append([p.detach().clone() for p in agent.actor.parameters()])
-    assert agent.averaged_steps == 4
     want = [sum(ps) / 3 for ps in zip(*snapshots[:3], strict=True)]
     want = [w + 0.3 * (p - w) for w, p in zip(want, snapshots[3], strict=True)]
     for w, got in zip(want, agent.actor_average.parameters(), strict=True):
@@ -269,11 +268,10 @@ def test_the_average_survives_a_state_round_trip_and_an_older_state_starts_it_at
     b.load_state_dict(a.state_dict())
     obs = np.random.default_rng(0).random(28, dtype=np.float32)
     np.testing.assert_array_equal(a.act_served(obs), b.act_served(obs))
-    assert b.averaged_steps == 3
+    assert b.updates == 3  # the average's rate follows the actor steps the state counts
     older = DDPGAgent(TINY, seed=0).state_dict()  # saved by a run without averaging
     b.load_state_dict(older)
     np.testing.assert_array_equal(b.act_served(obs), b.act(obs))
-    assert b.averaged_steps == 0
 
 
 def test_split_second_layer_equals_one_dense_layer_on_the_concatenation():

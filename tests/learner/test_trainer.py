@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from app.game.env import NavEnv
 from app.learner.checkpoint import latest_checkpoint, load_state
@@ -366,4 +367,5 @@ def test_with_actor_averaging_checkpoints_hold_and_evaluations_drive_the_average
     assert not np.allclose(exported.act(obs), trainer.agent.act(obs), atol=1e-4)
     assert exported.card["weights"].startswith("a running average of the actor's weights")
     state = load_state(latest_checkpoint(tmp_path / "ckpt", run_id))
-    assert state["agent"]["averaged_steps"] == trainer.agent.averaged_steps > 0
+    average = state["agent"]["actor_average"]
+    assert any(not torch.equal(average[k], w) for k, w in state["agent"]["actor"].items())
