@@ -74,6 +74,8 @@ def test_held_keys_repeat_every_100_ms_and_a_release_stops_the_robot(live, playe
     episode = ended_episodes(app.state.pool, 1)[0]
     (steps,) = app.state.pool.read_transitions(sources=["human"])
     assert episode["steps"] == after == len(steps.ids)
-    # two key events (left, then up: sorted), so the first step may have only the first
-    np.testing.assert_allclose(steps.actions[1:], [[1.0, 1.0]] * (len(steps.ids) - 1))
+    # two key events (left, then up: sorted), so the first step may have only the first;
+    # the release is two events too (left, then up), so a step taken between them is (1, 0)
+    np.testing.assert_allclose(steps.actions[1:-1], [[1.0, 1.0]] * (len(steps.ids) - 2))
     assert steps.actions[0].tolist() in ([0.0, 1.0], [1.0, 1.0])
+    assert steps.actions[-1].tolist() in ([1.0, 1.0], [1.0, 0.0])
