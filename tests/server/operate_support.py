@@ -136,9 +136,11 @@ def open_game(page, base: str, name: str, ready: str = "mission", world: str = "
 
 
 def screenshot(page, name: str) -> Path:
+    """A picture for people to look at; 90 s, not playwright's 30 s, because rasterising a
+    live WebGL page on the CPU took longer than 30 s in session 29's loaded CI."""
     ARTIFACTS.mkdir(exist_ok=True)
     path = ARTIFACTS / name
-    page.screenshot(path=str(path), full_page=True)
+    page.screenshot(path=str(path), full_page=True, timeout=90_000)
     return path
 
 
