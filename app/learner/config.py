@@ -634,8 +634,10 @@ DEFAULT_PRESET_REASON = (
     "of every 5, whose served actors met issue 13's cluttered target on all 5 seeds (3 "
     "without it); in the corridor (session 26, 5 seeds, 3,000 expert keyboard steps) its served "
     "actors arrived in 91-99 of 100 final missions, where ddpg's arrived on 1 seed of 5 (the "
-    "95% intervals of the median apart); in the cluttered world it has not run beside ddpg "
-    "since session 23, whose intervals against ddpg overlapped"
+    "95% intervals of the median apart); in the cluttered world (session 30, 3 seeds, 1,002 "
+    "expert keyboard steps) it reached ddpg's plateau in a median 6,407 steps against ddpg's "
+    "18,467 and its served actors arrived in 20 of 20 periodic missions against 17, both with "
+    "the intervals apart"
 )
 
 
