@@ -34,9 +34,10 @@ def _expand(span: str, method: str, previous: list[str]) -> tuple[str, list[str]
     expanded = []
     for path in paths:
         choice = re.search(r"\{([^}]*\\\|[^}]*)\}", path)
-        options = choice.group(1).split("\\|") if choice else [None]
-        for option in options:
-            expanded.append(path if option is None else path.replace(choice.group(0), option))
+        if choice is None:
+            expanded.append(path)
+        else:
+            expanded += [path.replace(choice.group(0), o) for o in choice.group(1).split("\\|")]
     return method, expanded
 
 
