@@ -23,6 +23,7 @@ NOISE_KINDS = ("gaussian", "ou")
 PRECISIONS = ("float32", "bfloat16")
 DEVICES = ("auto", "cpu", "cuda")
 HEADING_INPUTS = ("angle", "sincos")
+PRETRAIN_MODES = ("td", "clone")
 
 
 @dataclass(frozen=True)
@@ -318,6 +319,17 @@ class LearnerConfig:
     """Gradient steps on the demonstrations alone before the first self-play step (DQfD's
     pre-training phase). 0 is the paper's method, which has none; they cost no environment
     steps, only wall-clock."""
+    demo_pretrain_mode: str = "td"
+    """What the ``demo_pretrain_updates`` steps train. 'td': ordinary gradient steps (critic and
+    actor, with the preset's losses) on the demonstrations alone, as DQfD. 'clone': the actor
+    alone learns the demonstrated actions (mean ``|pi(s) - a|^2`` over demonstration rows), the
+    critic is left as it starts, and the target actor (and the averaged one) start at the
+    cloned actor. Why clone: td pre-training on successful drives alone taught the critic to
+    rate actions nobody took too well (docs/results/history, ``fd-bc-pre``: the earliest to
+    ddpg's plateau and the least safe), while the preset's 1,000 warm-up steps are driven by an
+    untrained actor at about -2.5 a step, which bounds its quick-mode steps ratio near 0.15
+    (docs/results/README.md, session 30); cloned, the warm-up drives like the players. Clone
+    steps add nothing to the players' credit: they have no TD error to tally."""
 
     # exploration
     noise: str = "gaussian"
@@ -499,6 +511,7 @@ class LearnerConfig:
             ("update_precision", PRECISIONS),
             ("heading_input", HEADING_INPUTS),
             ("device", DEVICES),
+            ("demo_pretrain_mode", PRETRAIN_MODES),
         ):
             if getattr(self, name) not in choices:
                 raise LearnerConfigError(

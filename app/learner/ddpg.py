@@ -19,7 +19,7 @@ from app.learner.config import LearnerConfig
 from app.learner.device import resolve_device
 from app.learner.networks import Actor, Critic
 from app.learner.replay import Batch
-from app.learner.updates import UpdateStats, autograd_update, handwritten_update
+from app.learner.updates import UpdateStats, autograd_update, clone_loss, handwritten_update
 
 
 def _adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
@@ -120,14 +120,32 @@ class DDPGAgent:
             list(self.actor_average.parameters()), list(self.actor.parameters()), rate
         )
 
+    def _on_device(self, batch: Batch) -> Batch:
+        if self.device.type == "cpu":
+            return batch
+        return Batch(*(t.to(self.device, non_blocking=True) for t in batch[:-1]), batch.indices)
+
     def update(self, batch: Batch) -> UpdateStats:
         """One gradient step on ``batch`` (CPU tensors from the replay buffer)."""
-        if self.device.type != "cpu":
-            batch = Batch(
-                *(t.to(self.device, non_blocking=True) for t in batch[:-1]), batch.indices
-            )
         step = handwritten_update if self.fast_path else autograd_update
-        return step(self, batch)
+        return step(self, self._on_device(batch))
+
+    def clone(self, batch: Batch) -> torch.Tensor:
+        """One behaviour-cloning step of the actor alone (``demo_pretrain_mode='clone'``);
+        returns its loss. Not counted in ``updates``, which pace the actor's delayed steps."""
+        loss = clone_loss(self.actor, self._on_device(batch))
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
+        return loss.detach()
+
+    @torch.no_grad()
+    def start_targets_at_actor(self) -> None:
+        """The target actor (and the averaged one) become copies of the actor, as at
+        construction: after cloning, the critic's targets follow the cloned actor."""
+        for copy_ in (self.actor_target, self.actor_average):
+            if copy_ is not None:
+                copy_.load_state_dict(self.actor.state_dict())
 
     def state_dict(self) -> dict:
         return {

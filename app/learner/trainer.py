@@ -442,8 +442,9 @@ class Trainer:
         window.add(metrics)
 
     def _pretrain_on_demos(self) -> bool:
-        """``demo_pretrain_updates`` gradient steps before any self-play, on a fresh run only
-        (a resumed run has them in its checkpoint); a checkpoint at step 0 keeps them.
+        """``demo_pretrain_updates`` steps (``demo_pretrain_mode``) before any self-play, on a
+        fresh run only (a resumed run has them in its checkpoint); a checkpoint at step 0
+        keeps them.
         Returns False when a stop request cut it short."""
         n, cfg = self.config.demo_pretrain_updates, self.config
         if not n or self.env_steps or self.last_checkpoint_step >= 0:
@@ -451,6 +452,7 @@ class Trainer:
         if self.buffer.n_sampleable < cfg.batch_size:
             self._say(f"no pre-training: {self.buffer.n_sampleable} demonstrations < one batch")
             return True
+        clone = cfg.demo_pretrain_mode == "clone"
         window, next_report = _Window(time.monotonic()), time.monotonic() + cfg.heartbeat_s
         next_poll = time.monotonic() + cfg.pool_poll_s
         for done in range(1, n + 1):
@@ -462,12 +464,18 @@ class Trainer:
             if self.buffer.n_sampleable == 0:
                 self._say("pre-training stopped: every demonstration is held out")
                 break
-            self._gradient_step(window)
+            if clone:
+                loss = self.agent.clone(self.buffer.sample(cfg.batch_size, cfg.per_beta0))
+            else:
+                self._gradient_step(window)
             if time.monotonic() >= next_report or done == n:
                 next_report = time.monotonic() + cfg.heartbeat_s
                 message = f"pre-training on {self.buffer.n_demo} demonstrations: {done}/{n} updates"
+                message += f" (cloning loss {float(loss):.4f})" if clone else ""
                 self.pool.heartbeat(self.run_id, "running", step=0, message=message)
                 self._say(message)
+        if clone:
+            self.agent.start_targets_at_actor()
         self.checkpoint(run_eval=False)
         return True
 

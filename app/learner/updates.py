@@ -20,6 +20,8 @@ The step (REFERENCE.md sections 1 and 5):
   observation carries, over the turn alone with ``actor_rate_turn_only``), and the target
   networks move by ``tau``. Both the critic's and the actor's gradient are taken on the
   critic as it was before this step.
+- A pre-training step with ``demo_pretrain_mode='clone'`` is none of this: the actor alone
+  descends :func:`clone_loss` (:meth:`app.learner.ddpg.DDPGAgent.clone`).
 - Priority ``p_i = delta_i^2 + lambda |grad_a Q_1(s_i, a_i)|^2 + eps`` plus ``eps_D`` for
   demonstrations, with ``delta`` the first critic's TD error.
 
@@ -179,6 +181,14 @@ def rate_gradient(
     """d/dpi of the action-rate term (see the module docstring)."""
     scale = config.actor_rate_weight * q.abs().mean() * 2.0 / pi.shape[0]
     return action_change(pi, obs, config) * scale
+
+
+def clone_loss(actor: Actor, batch: Batch) -> torch.Tensor:
+    """Mean ``|pi(s) - a|^2`` over the batch's demonstration rows: the actor's loss in a
+    pre-training step with ``demo_pretrain_mode='clone'`` (no critic involved)."""
+    demo = batch.is_demo.to(batch.actions.dtype)
+    cloned = (actor(batch.obs) - batch.actions).square().sum(-1)
+    return (cloned * demo).sum() / demo.sum().clamp(min=1)
 
 
 def _mean_where(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

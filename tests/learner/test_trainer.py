@@ -149,6 +149,49 @@ def test_pretraining_runs_once_on_the_demonstrations_before_self_play(pool, tmp_
     assert again.agent.updates - updates_before == pytest.approx(20 * 0.5, abs=1)
 
 
+def test_clone_pretraining_moves_the_actor_towards_the_demonstrations_and_nothing_else(
+    pool, tmp_path
+):
+    from app.learner.ddpg import DDPGAgent
+    from app.learner.updates import clone_loss
+
+    store_scripted_episode(pool, seed=1)
+    store_scripted_episode(pool, seed=2)
+    config = tiny_config(
+        "td3fd-crowd",
+        demo_pretrain_updates=100,
+        demo_pretrain_mode="clone",
+        actor_lr=1e-3,
+        actor_average_tau=0.01,
+        eval_every=0,
+        checkpoint_every=20,
+    )
+    run_id = pool.create_run("cluttered", "td3fd-crowd", config.to_dict())
+    trainer = make_trainer(pool, run_id, "td3fd-crowd", config, 20, 0, tmp_path)
+    trainer.resume()
+    fresh = DDPGAgent(config, seed=0)  # the networks the run starts from
+    batch = trainer.buffer.sample(256, config.per_beta0)
+    with torch.no_grad():
+        before = float(clone_loss(trainer.agent.actor, batch))
+    assert trainer._pretrain_on_demos()
+    state = load_state(latest_checkpoint(tmp_path, run_id))["agent"]
+    assert state["updates"] == 0  # no TD step: the delayed actor steps start in phase
+    with torch.no_grad():
+        assert float(clone_loss(trainer.agent.actor, batch)) < 0.5 * before
+    untouched = [c.state_dict() for c in fresh.critics]
+    for trained, start in zip(state["critics"], untouched, strict=True):
+        assert all(torch.equal(trained[k], v) for k, v in start.items())
+    for copy_ in ("actor_target", "actor_average"):  # they start at the cloned actor
+        assert all(torch.equal(state[copy_][k], v) for k, v in state["actor"].items())
+
+
+def test_an_unknown_pretraining_mode_is_a_config_error():
+    from app.learner.config import LearnerConfigError
+
+    with pytest.raises(LearnerConfigError, match="demo_pretrain_mode"):
+        tiny_config(demo_pretrain_mode="bc")
+
+
 def test_pretraining_needs_a_batch_of_demonstrations(pool, tmp_path):
     config = tiny_config(demo_pretrain_updates=5, eval_every=0, checkpoint_every=10)
     run_id = pool.create_run("cluttered", "ddpgfd", config.to_dict())
