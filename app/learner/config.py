@@ -319,6 +319,14 @@ class LearnerConfig:
     """Gradient steps on the demonstrations alone before the first self-play step (DQfD's
     pre-training phase). 0 is the paper's method, which has none; they cost no environment
     steps, only wall-clock."""
+    actor_warmup_updates: int = 0
+    """Gradient steps that train the critics alone, the actor held where it is (the targets
+    still move on TD3's schedule), from the first update on. Why: an actor cloned from 1,002
+    expert keyboard steps (``demo_pretrain_mode='clone'``) drove at 7.6 a step and fell to 1.6
+    within 1,800 own steps of the first update (session 31, ``clone2k`` seed 0), pulled by
+    critics that did not yet know what its actions are worth; held, the critics first learn
+    the value of the actor they are given, and the actor then climbs critics that know it.
+    0 is the paper's method."""
     demo_pretrain_mode: str = "td"
     """What the ``demo_pretrain_updates`` steps train. 'td': ordinary gradient steps (critic and
     actor, with the preset's losses) on the demonstrations alone, as DQfD. 'clone': the actor
@@ -447,6 +455,7 @@ class LearnerConfig:
             "actor_rate_weight",
             "critic_huber_delta",
             "demo_pretrain_updates",
+            "actor_warmup_updates",
             "hindsight_goals",
             "noise_sigma",
             "noise_sigma_final",

@@ -10,7 +10,8 @@ The step (REFERENCE.md sections 1 and 5):
   ``r`` (``app.learner.replay``), ``s'`` then being the state after the last of them.
 - Each critic ``k`` descends ``mean_i w_i (y_i - Q_k(s_i, a_i))^2`` (PER importance weights);
   with ``critic_huber_delta`` the square is twice the Huber loss (:func:`critic_row_loss`).
-- Every ``policy_delay``-th step the actor descends ``-mean Q_1(s, pi(s))`` (plus, with
+- Every ``policy_delay``-th step (from step ``actor_warmup_updates`` on; the targets still move
+  on that schedule before it) the actor descends ``-mean Q_1(s, pi(s))`` (plus, with
   ``bc_weight`` > 0, ``bc_weight * mean|Q_1(s, a)| * mean over kept demonstration rows of
   |pi(s) - a|^2``; a row is kept when it is a demonstration and, with ``bc_q_filter``, when
   ``Q_1(s, a) > Q_1(s, pi(s))``; plus, with ``actor_preact_weight`` > 0,
@@ -230,14 +231,24 @@ def step_metrics(
     return {k: v.detach() for k, v in metrics.items()}
 
 
-def _actor_step_due(agent: DDPGAgent) -> bool:
+def _targets_due(agent: DDPGAgent) -> bool:
+    """The targets move every ``policy_delay``-th step, with the actor's step when it has one."""
     return agent.updates % agent.config.policy_delay == 0
+
+
+def _actor_step_due(agent: DDPGAgent) -> bool:
+    """An actor step: on the targets' schedule, once the critic's warm-up is over."""
+    return _targets_due(agent) and agent.updates >= agent.config.actor_warmup_updates
+
+
+def _move_targets(agent: DDPGAgent) -> None:
+    for target_params, params in agent.target_pairs:
+        soft_update(target_params, params, agent.config.tau)
 
 
 def _after_actor_step(agent: DDPGAgent) -> None:
     agent.actor_opt.step()
-    for target_params, params in agent.target_pairs:
-        soft_update(target_params, params, agent.config.tau)
+    _move_targets(agent)
     agent.average_actor()
 
 
@@ -285,6 +296,8 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
         for param, grad in zip(agent.actor.parameters(), actor_grads, strict=True):
             param.grad = grad
         _after_actor_step(agent)
+    elif _targets_due(agent):  # the critic's warm-up (``actor_warmup_updates``)
+        _move_targets(agent)
     agent.updates += 1
     td_error = (target - qs[0]).detach()
     q_pi = None if q_pi is None else q_pi.detach()
@@ -340,6 +353,8 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
                 grad_z = preact_gradient(a.z, first.q, cfg)
             backprop.actor_backward(agent.actor, a, grad_pi, grad_z)
             _after_actor_step(agent)
+        elif _targets_due(agent):  # the critic's warm-up (``actor_warmup_updates``)
+            _move_targets(agent)
     agent.updates += 1
     td_error = target - first.q
     return UpdateStats(

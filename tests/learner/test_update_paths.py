@@ -39,9 +39,10 @@ def assert_same_networks(a: DDPGAgent, b: DDPGAgent) -> None:
      {"n_step": 3}, {"critic_huber_delta": 0.5}, {"heading_input": "sincos"},
      {"actor_rate_weight": 0.05, "actor_preact_weight": 0.01, "bc_weight": 0.4},
      {"actor_rate_weight": 0.05, "actor_rate_turn_only": True},
-     {"actor_rate_weight": 0.05, "actor_rate_turn_only": True, "actor_previous_action": False}],
+     {"actor_rate_weight": 0.05, "actor_rate_turn_only": True, "actor_previous_action": False},
+     {"actor_warmup_updates": 2}],
     ids=["", "bc", "preact", "crash", "n_step", "huber", "sincos", "rate", "rate_turn",
-         "blind_rate_turn"],
+         "blind_rate_turn", "actor_warmup"],
 )  # fmt: skip
 def test_fast_path_equals_autograd_for_every_preset(preset, terms):
     """Three steps (an actor step, a critic-only step under policy_delay 2, an actor step):
@@ -232,3 +233,25 @@ def test_the_huber_critic_loss_caps_each_rows_error_and_keeps_the_square_below_i
     )
     with pytest.raises(LearnerConfigError, match="critic_huber_delta"):
         LearnerConfig(critic_huber_delta=-1.0)
+
+
+@pytest.mark.parametrize("fast_path", [True, False], ids=["fast", "autograd"])
+def test_the_critics_warm_up_holds_the_actor_and_moves_the_targets(fast_path):
+    agent = DDPGAgent(preset_config("td3fd", **SMALL, actor_warmup_updates=3, fast_path=fast_path))
+
+    def snapshot(net):
+        return [p.detach().clone() for p in net.parameters()]
+
+    def same(before, net):
+        return all(torch.equal(a, b) for a, b in zip(before, net.parameters(), strict=True))
+
+    actor, actor_t, critic_t = map(snapshot, (agent.actor, agent.actor_target, agent.critic_target))
+    for seed in range(3):  # updates 0-2: warm-up; 0 and 2 are on the targets' schedule
+        stats = agent.update(random_batch(seed=seed))
+        assert np.isnan(stats.metrics["actor_loss"].item())
+    assert same(actor, agent.actor) and same(actor_t, agent.actor_target)
+    assert not same(critic_t, agent.critic_target)  # the targets moved towards the critic
+    agent.update(random_batch(seed=3))  # update 3: off the schedule under policy_delay 2
+    assert same(actor, agent.actor)
+    stats = agent.update(random_batch(seed=4))  # update 4: the first actor step
+    assert np.isfinite(stats.metrics["actor_loss"].item()) and not same(actor, agent.actor)
