@@ -241,15 +241,16 @@ def _actor_step_due(agent: DDPGAgent) -> bool:
     return _targets_due(agent) and agent.updates >= agent.config.actor_warmup_updates
 
 
-def _move_targets(agent: DDPGAgent) -> None:
-    for target_params, params in agent.target_pairs:
-        soft_update(target_params, params, agent.config.tau)
-
-
-def _after_actor_step(agent: DDPGAgent) -> None:
-    agent.actor_opt.step()
-    _move_targets(agent)
-    agent.average_actor()
+def _finish_step(agent: DDPGAgent, actor_step: bool) -> None:
+    """The actor's step (its gradients already set), then the targets on their schedule,
+    which runs on through the critics' warm-up, then the averaged actor."""
+    if actor_step:
+        agent.actor_opt.step()
+    if _targets_due(agent):
+        for target_params, params in agent.target_pairs:
+            soft_update(target_params, params, agent.config.tau)
+    if actor_step:
+        agent.average_actor()
 
 
 def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
@@ -295,9 +296,7 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
     if actor_step:
         for param, grad in zip(agent.actor.parameters(), actor_grads, strict=True):
             param.grad = grad
-        _after_actor_step(agent)
-    elif _targets_due(agent):  # the critic's warm-up (``actor_warmup_updates``)
-        _move_targets(agent)
+    _finish_step(agent, actor_step)
     agent.updates += 1
     td_error = (target - qs[0]).detach()
     q_pi = None if q_pi is None else q_pi.detach()
@@ -352,9 +351,7 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
             if cfg.actor_preact_weight > 0:
                 grad_z = preact_gradient(a.z, first.q, cfg)
             backprop.actor_backward(agent.actor, a, grad_pi, grad_z)
-            _after_actor_step(agent)
-        elif _targets_due(agent):  # the critic's warm-up (``actor_warmup_updates``)
-            _move_targets(agent)
+        _finish_step(agent, actor_step)
     agent.updates += 1
     td_error = target - first.q
     return UpdateStats(
