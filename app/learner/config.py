@@ -321,12 +321,13 @@ class LearnerConfig:
     steps, only wall-clock."""
     actor_warmup_updates: int = 0
     """Gradient steps that train the critics alone, the actor held where it is (the targets
-    still move on TD3's schedule), from the first update on. Why: an actor cloned from 1,002
-    expert keyboard steps (``demo_pretrain_mode='clone'``) drove at 7.6 a step and fell to 1.6
-    within 1,800 own steps of the first update (session 31, ``clone2k`` seed 0), pulled by
-    critics that did not yet know what its actions are worth; held, the critics first learn
-    the value of the actor they are given, and the actor then climbs critics that know it.
-    0 is the paper's method."""
+    still move on TD3's schedule), from the first update on. Tried because an actor cloned
+    from 1,002 expert keyboard steps (``demo_pretrain_mode='clone'``) fell after its first
+    update (session 31, ``clone2k`` seed 0: 6.51 a step over own steps 1,000-2,000, 0.49 over
+    3,000-5,000, ``scripts/run-metrics``), as if pulled by critics that did not yet know what
+    its actions are worth. At 2,000 (``clonewarm``, seed 0) the fall came later and deeper:
+    about 8 a step while held, then 0.93 over 7,500-10,000 and an evaluation of 0 arrivals at
+    10,000, so no preset has it. 0 is the paper's method."""
     demo_pretrain_mode: str = "td"
     """What the ``demo_pretrain_updates`` steps train. 'td': ordinary gradient steps (critic and
     actor, with the preset's losses) on the demonstrations alone, as DQfD. 'clone': the actor
@@ -336,8 +337,12 @@ class LearnerConfig:
     rate actions nobody took too well (docs/results/history, ``fd-bc-pre``: the earliest to
     ddpg's plateau and the least safe), while the preset's 1,000 warm-up steps are driven by an
     untrained actor at about -2.5 a step, which bounds its quick-mode steps ratio near 0.15
-    (docs/results/README.md, session 30); cloned, the warm-up drives like the players. Clone
-    steps add nothing to the players' credit: they have no TD error to tally."""
+    (docs/results/README.md, session 30); cloned, the warm-up drives like the players. Session
+    31 (cluttered, 2,000 clone steps, seeds 0-1): it reached ddpg's plateau at step 1,005, a
+    ratio of 0.06, but fell after the first update and held the level only from 0.61 of
+    ddpg's steps (the preset 0.35); its served actors 99/100 with 0 collisions, as the preset's.
+    So no preset has it yet. Clone steps add nothing to the players' credit: they have no TD
+    error to tally."""
 
     # exploration
     noise: str = "gaussian"
