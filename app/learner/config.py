@@ -273,6 +273,13 @@ class LearnerConfig:
     bc_q_filter: bool = True
     """Clone a demonstration only where the critic rates its action above the actor's own
     (the Q-filter of Nair et al. 2018), so a bad demonstration is not imitated."""
+    bc_decay_updates: int = 0
+    """With ``bc_weight`` > 0, the cloning term's weight falls linearly from ``bc_weight`` at
+    the first gradient step to 0 at this one, and stays 0 after it; 0 keeps it constant. Why:
+    an actor cloned before self-play (``demo_pretrain_mode='clone'``) drives like the players
+    but fell after its first updates (session 31), pulled by critics that had seen only 1,000
+    own steps; the term holds it near the demonstrations while the critics learn, and leaves
+    the actor to them once they know its actions' worth. Unmeasured until session 32."""
     actor_preact_weight: float = 0.0
     """Weight of the actor's mean squared pre-activation ``|z|^2`` (its outputs before the
     sigmoid and tanh) in its loss, in units of the batch's mean |Q(s, a)| as ``bc_weight``. In
@@ -456,6 +463,7 @@ class LearnerConfig:
             "per_lambda",
             "per_eps_demo",
             "bc_weight",
+            "bc_decay_updates",
             "actor_preact_weight",
             "actor_rate_weight",
             "critic_huber_delta",
@@ -509,6 +517,11 @@ class LearnerConfig:
             raise LearnerConfigError(
                 "learner config field 'hindsight_demos' needs 'hindsight_goals' >= 1 (the "
                 "copies per episode)"
+            )
+        if self.bc_decay_updates and not self.bc_weight:
+            raise LearnerConfigError(
+                "learner config field 'bc_decay_updates' needs 'bc_weight' > 0: there is no "
+                "cloning term to decay"
             )
         if self.n_step_demos_only and self.n_step == 1:
             raise LearnerConfigError(

@@ -12,8 +12,8 @@ The step (REFERENCE.md sections 1 and 5):
   with ``critic_huber_delta`` the square is twice the Huber loss (:func:`critic_row_loss`).
 - Every ``policy_delay``-th step (from step ``actor_warmup_updates`` on; the targets still move
   on that schedule before it) the actor descends ``-mean Q_1(s, pi(s))`` (plus, with
-  ``bc_weight`` > 0, ``bc_weight * mean|Q_1(s, a)| * mean over kept demonstration rows of
-  |pi(s) - a|^2``; a row is kept when it is a demonstration and, with ``bc_q_filter``, when
+  ``bc_weight`` > 0, ``w * mean|Q_1(s, a)| * mean over kept demonstration rows of
+  |pi(s) - a|^2``, ``w`` the weight of :func:`bc_weight_now`; a row is kept when it is a demonstration and, with ``bc_q_filter``, when
   ``Q_1(s, a) > Q_1(s, pi(s))``; plus, with ``actor_preact_weight`` > 0,
   ``actor_preact_weight * mean|Q_1(s, a)| * mean |z|^2`` on the actor's pre-activation ``z``;
   plus, with ``actor_rate_weight`` > 0, ``actor_rate_weight * mean|Q_1(s, a)| * mean
@@ -147,12 +147,26 @@ def bc_keep(batch: Batch, q: torch.Tensor, q_pi: torch.Tensor, config: LearnerCo
     return batch.is_demo & (q > q_pi) if config.bc_q_filter else batch.is_demo
 
 
+def bc_weight_now(config: LearnerConfig, updates: int) -> float:
+    """The cloning term's weight at gradient step ``updates``: ``bc_weight``, or with
+    ``bc_decay_updates`` its linear fall to 0 at that step."""
+    if not config.bc_decay_updates:
+        return config.bc_weight
+    return config.bc_weight * max(0.0, 1.0 - updates / config.bc_decay_updates)
+
+
 def bc_gradient(
-    pi: torch.Tensor, batch: Batch, q: torch.Tensor, q_pi: torch.Tensor, config: LearnerConfig
+    pi: torch.Tensor,
+    batch: Batch,
+    q: torch.Tensor,
+    q_pi: torch.Tensor,
+    config: LearnerConfig,
+    weight: float,
 ) -> torch.Tensor:
-    """d/dpi of the behaviour-cloning term (see the module docstring); zero rows elsewhere."""
+    """d/dpi of the behaviour-cloning term at ``weight`` (see the module docstring); zero rows
+    elsewhere."""
     keep = bc_keep(batch, q, q_pi, config)
-    scale = config.bc_weight * q.abs().mean() * 2.0 / keep.sum().clamp(min=1)
+    scale = weight * q.abs().mean() * 2.0 / keep.sum().clamp(min=1)
     return (pi - batch.actions) * (keep.unsqueeze(-1) * scale)
 
 
@@ -282,12 +296,13 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
                 scale = cfg.actor_rate_weight * qs[0].detach().abs().mean()
                 change = action_change(pi, batch.obs, cfg)
                 actor_loss = actor_loss + scale * change.square().sum(-1).mean()
-            if cfg.bc_weight > 0:
+            bc_weight = bc_weight_now(cfg, agent.updates)
+            if bc_weight > 0:
                 q, keep = qs[0].detach(), bc_keep(batch, qs[0].detach(), q_pi.detach(), cfg)
                 cloned = ((pi - batch.actions).square().sum(-1) * keep).sum() / keep.sum().clamp(
                     min=1
                 )
-                actor_loss = actor_loss + cfg.bc_weight * q.abs().mean() * cloned
+                actor_loss = actor_loss + bc_weight * q.abs().mean() * cloned
             actor_grads = torch.autograd.grad(actor_loss, list(agent.actor.parameters()))
         critic_loss = sum((batch.weights * critic_row_loss(target, q, cfg)).mean() for q in qs)
     agent.critic_opt.zero_grad(set_to_none=True)
@@ -343,8 +358,9 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
 
         if actor_step:
             grad_pi = dq_dpi * (-1.0 / n)  # d/dpi of -mean Q(s, pi(s))
-            if cfg.bc_weight > 0:
-                grad_pi += bc_gradient(a.action, batch, first.q, c_pi.q, cfg)
+            bc_weight = bc_weight_now(cfg, agent.updates)
+            if bc_weight > 0:
+                grad_pi += bc_gradient(a.action, batch, first.q, c_pi.q, cfg, bc_weight)
             if cfg.actor_rate_weight > 0:
                 grad_pi += rate_gradient(a.action, batch.obs, first.q, cfg)
             grad_z = None

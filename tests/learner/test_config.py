@@ -88,6 +88,10 @@ def test_round_trip_and_validation_name_the_field():
         LearnerConfig(batch_size=2.5)
     with pytest.raises(LearnerConfigError, match="unknown preset"):
         preset_config("td4")
+    with pytest.raises(LearnerConfigError, match="'bc_decay_updates' needs 'bc_weight'"):
+        LearnerConfig(bc_decay_updates=100)
+    with pytest.raises(LearnerConfigError, match="'bc_decay_updates' must be >= 0"):
+        LearnerConfig(bc_weight=0.4, bc_decay_updates=-1)
     for field in ("actor_lr", "noise_sigma", "reward_scale"):  # NaN passes every "> 0" check
         for bad in (float("nan"), float("inf")):
             with pytest.raises(LearnerConfigError, match=f"'{field}' must be a finite number"):

@@ -331,10 +331,17 @@ def test_actor_step_equals_the_autograd_actor_loss_step():
     assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
 
 
-@pytest.mark.parametrize("q_filter", [True, False])
-def test_behaviour_cloning_step_equals_the_autograd_loss_step(q_filter):
-    cfg = TINY.replace(actor_lr=1e-2, bc_weight=0.4, bc_q_filter=q_filter)
+@pytest.mark.parametrize(
+    ("q_filter", "decay", "updates", "weight"),
+    [(True, 0, 0, 0.4), (False, 0, 0, 0.4), (False, 4, 1, 0.3), (False, 4, 4, 0.0)],
+    ids=["q_filter", "unfiltered", "decaying", "decayed"],
+)
+def test_behaviour_cloning_step_equals_the_autograd_loss_step(q_filter, decay, updates, weight):
+    """The term written out at the weight its schedule gives on step ``updates``
+    (``bc_decay_updates``: 0.4 falling linearly to 0 at step 4, then 0)."""
+    cfg = TINY.replace(actor_lr=1e-2, bc_weight=0.4, bc_q_filter=q_filter, bc_decay_updates=decay)
     agent, reference = agent_and_reference(cfg)
+    agent.updates = reference.updates = updates
     batch = random_batch()
     critic, actor = reference.critic, reference.actor
     with torch.no_grad():
@@ -345,7 +352,7 @@ def test_behaviour_cloning_step_equals_the_autograd_loss_step(q_filter):
     agent.update(batch)
     pi = actor(batch.obs)
     bc = ((pi - batch.actions).square().sum(-1) * keep).sum() / keep.sum()
-    loss = -critic(batch.obs, pi).mean() + cfg.bc_weight * q.abs().mean() * bc
+    loss = -critic(batch.obs, pi).mean() + weight * q.abs().mean() * bc
     assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
 
 
@@ -373,7 +380,7 @@ def test_behaviour_cloning_without_kept_rows_adds_nothing():
 
     batch = random_batch()._replace(is_demo=torch.zeros(16, dtype=torch.bool))
     pi = torch.rand(16, 2)
-    grad = bc_gradient(pi, batch, torch.ones(16), torch.zeros(16), TINY.replace(bc_weight=1.0))
+    grad = bc_gradient(pi, batch, torch.ones(16), torch.zeros(16), TINY.replace(bc_weight=1.0), 1.0)
     assert torch.equal(grad, torch.zeros_like(pi))
 
 

@@ -40,9 +40,9 @@ def assert_same_networks(a: DDPGAgent, b: DDPGAgent) -> None:
      {"actor_rate_weight": 0.05, "actor_preact_weight": 0.01, "bc_weight": 0.4},
      {"actor_rate_weight": 0.05, "actor_rate_turn_only": True},
      {"actor_rate_weight": 0.05, "actor_rate_turn_only": True, "actor_previous_action": False},
-     {"actor_warmup_updates": 2}],
+     {"actor_warmup_updates": 2}, {"bc_weight": 0.4, "bc_decay_updates": 2, "bc_q_filter": False}],
     ids=["", "bc", "preact", "crash", "n_step", "huber", "sincos", "rate", "rate_turn",
-         "blind_rate_turn", "actor_warmup"],
+         "blind_rate_turn", "actor_warmup", "bc_decay"],
 )  # fmt: skip
 def test_fast_path_equals_autograd_for_every_preset(preset, terms):
     """Three steps (an actor step, a critic-only step under policy_delay 2, an actor step):
