@@ -279,7 +279,11 @@ class LearnerConfig:
     an actor cloned before self-play (``demo_pretrain_mode='clone'``) drives like the players
     but fell after its first updates (session 31), pulled by critics that had seen only 1,000
     own steps; the term holds it near the demonstrations while the critics learn, and leaves
-    the actor to them once they know its actions' worth. Unmeasured until session 32."""
+    the actor to them once they know its actions' worth. Measured (session 32, cluttered,
+    decaying from 0.4 over 5,000 updates): it delayed the fall, did not stop it; the cloned
+    actor held ddpg's plateau while the term lasted and lost it as the term weakened (trailing
+    reward 1.5 a step over own steps 10,000-15,000 on seed 0, 3.4-4.0 over 7,500-10,000 with
+    an actor blind to the previous action), so it is in no preset."""
     actor_preact_weight: float = 0.0
     """Weight of the actor's mean squared pre-activation ``|z|^2`` (its outputs before the
     sigmoid and tanh) in its loss, in units of the batch's mean |Q(s, a)| as ``bc_weight``. In
