@@ -86,15 +86,17 @@ def _collisions(world: str, summary: Summary, runs: list[RunRecord], out: Path) 
 
 
 def _collapse(world: str, summary: Summary, runs: list[RunRecord], out: Path) -> Path:
-    """Three panels over the first :data:`EARLY_STEPS` steps, seed means: Q(s, a) of the
+    """Four panels over the first :data:`EARLY_STEPS` steps, seed means: Q(s, a) of the
     demonstrated action (solid) against Q(s, pi(s)) on the same states (dashed); the critic's
-    loss on demonstration (solid) and agent rows (dashed); the actor's saturated share."""
+    loss on demonstration (solid) and agent rows (dashed); the actor's saturated share; the
+    actor's distance from the demonstrated actions (whether a cloned actor drifts, and when)."""
     grid = np.linspace(0, EARLY_STEPS, 80)
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    fig, axes = plt.subplots(1, 4, figsize=(17, 3.8))
     panels = (
         (axes[0], (("q_demo", "-"), ("q_pi_demo", "--")), "Q on demonstrated states"),
         (axes[1], (("critic_loss_demo", "-"), ("critic_loss_agent", "--")), "critic loss"),
         (axes[2], (("actor_saturation", "-"),), "share of saturated actor outputs"),
+        (axes[3], (("actor_demo_gap", "-"),), "|pi(s) - a|^2 on demonstrated states"),
     )
     for m, (color, label) in _styles(summary.methods).items():
         mine = [r for r in runs if r.method == m]

@@ -46,6 +46,7 @@ COLLAPSE_METRICS = (
     "critic_loss_demo",
     "critic_loss_agent",
     "actor_saturation",
+    "actor_demo_gap",
 )
 """The learner's metrics that show what happens in a demonstration method's first steps."""
 

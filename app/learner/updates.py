@@ -31,7 +31,9 @@ passes of :mod:`app.learner.backprop` on the CPU, faster (``navcoach bench learn
 tested equal to it for every preset (``tests/learner/test_update_paths.py``). The metrics of
 each step (:func:`step_metrics`) include what tells an early collapse apart: the critic's loss
 and Q on demonstrations against the agent's own rows, Q of the actor's action on the
-demonstrated states, and how saturated the actor's outputs are.
+demonstrated states, how saturated the actor's outputs are, and how far the actor's actions
+are from the demonstrated ones on those states (``actor_demo_gap``, mean ``|pi(s) - a|^2``:
+whether a cloned actor drifts from the players, and when).
 """
 
 from __future__ import annotations
@@ -232,6 +234,7 @@ def step_metrics(
         "actor_loss": nan,
         "q_pi_demo": nan,
         "actor_saturation": nan,
+        "actor_demo_gap": nan,
     }
     if q_pi is not None:
         low = torch.tensor(ACTION_LOW, dtype=pi.dtype, device=pi.device)
@@ -241,6 +244,7 @@ def step_metrics(
             actor_loss=-q_pi.mean(),
             q_pi_demo=_mean_where(q_pi, demo),
             actor_saturation=saturated.to(q.dtype).mean(),
+            actor_demo_gap=_mean_where((pi - batch.actions).square().sum(-1), demo),
         )
     return {k: v.detach() for k, v in metrics.items()}
 

@@ -131,17 +131,22 @@ def test_collapse_metrics_split_demonstrations_from_agent_rows():
     batch = random_batch(demo_every=2)
     with torch.no_grad():
         q = agent.critic(batch.obs, batch.actions)
-        q_pi = agent.critic(batch.obs, agent.actor(batch.obs))
+        pi = agent.actor(batch.obs)
+        q_pi = agent.critic(batch.obs, pi)
     m = agent.update(batch).metrics
     demo = batch.is_demo
     assert m["q_demo"].item() == pytest.approx(q[demo].mean().item(), rel=1e-5)
     assert m["q_pi_demo"].item() == pytest.approx(q_pi[demo].mean().item(), rel=1e-5)
+    gap = (pi - batch.actions).square().sum(-1)
+    assert m["actor_demo_gap"].item() == pytest.approx(gap[demo].mean().item(), rel=1e-5)
+    assert m["actor_demo_gap"].item() != pytest.approx(gap.mean().item(), rel=1e-3)
     loss = m["critic_loss"].item()
     halves = (m["critic_loss_demo"].item() + m["critic_loss_agent"].item()) / 2
     assert loss == pytest.approx(halves, rel=1e-5)  # half the rows are demonstrations
     assert 0.0 <= m["actor_saturation"].item() <= 1.0
     no_demo = agent.update(batch._replace(is_demo=torch.zeros(16, dtype=torch.bool))).metrics
     assert np.isnan(no_demo["q_demo"].item()) and np.isnan(no_demo["critic_loss_demo"].item())
+    assert np.isnan(no_demo["actor_demo_gap"].item())
 
 
 def test_old_single_critic_state_loads_and_twin_mismatch_is_refused():
