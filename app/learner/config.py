@@ -284,6 +284,21 @@ class LearnerConfig:
     actor held ddpg's plateau while the term lasted and lost it as the term weakened (trailing
     reward 1.5 a step over own steps 10,000-15,000 on seed 0, 3.4-4.0 over 7,500-10,000 with
     an actor blind to the previous action), so it is in no preset."""
+    clone_anchor_weight: float = 0.0
+    """Weight of ``|pi(s) - pi_clone(s)|^2`` over every row of the batch in the actor's loss,
+    ``pi_clone`` the actor as ``demo_pretrain_mode='clone'`` left it (a frozen copy), in units
+    of the batch's mean |Q(s, a)| as ``bc_weight``; the term is off until a clone exists (no
+    pre-training, too few demonstrations). Why: ``bc_weight`` pulls only on the demonstrated
+    states, which are a few missions (session 34's 1,000 expert keyboard steps: 4). In that
+    session's ``clonewarmhold`` seed 0 (ad hoc, ``docs/results``) the actor, held by
+    ``bc_weight=0.4``, moved from its checkpoint at step 2,500 (the clone, still held by the
+    critics' warm-up) to the one at 5,000 3.4 times as far on the run's own states as on the
+    demonstrated ones (mean ``|pi_5000 - pi_2500|^2`` 0.160 against 0.047), while its trailing
+    reward fell from 7.5 to 1.7 a step within 200 steps of the release: the clone drove well on
+    missions the players never drove, and nothing held it there.
+    The anchor keeps the cloned behaviour everywhere as the prior the critics move it from
+    (a behaviour-regularised actor, as BRAC's, towards the pre-trained policy). Untried;
+    in no preset."""
     actor_preact_weight: float = 0.0
     """Weight of the actor's mean squared pre-activation ``|z|^2`` (its outputs before the
     sigmoid and tanh) in its loss, in units of the batch's mean |Q(s, a)| as ``bc_weight``. In
@@ -468,6 +483,7 @@ class LearnerConfig:
             "per_eps_demo",
             "bc_weight",
             "bc_decay_updates",
+            "clone_anchor_weight",
             "actor_preact_weight",
             "actor_rate_weight",
             "critic_huber_delta",
@@ -521,6 +537,13 @@ class LearnerConfig:
             raise LearnerConfigError(
                 "learner config field 'hindsight_demos' needs 'hindsight_goals' >= 1 (the "
                 "copies per episode)"
+            )
+        if self.clone_anchor_weight and not (
+            self.demo_pretrain_mode == "clone" and self.demo_pretrain_updates
+        ):
+            raise LearnerConfigError(
+                "learner config field 'clone_anchor_weight' needs demo_pretrain_mode='clone' "
+                "and 'demo_pretrain_updates' > 0: the anchor is the cloned actor"
             )
         if self.bc_decay_updates and not self.bc_weight:
             raise LearnerConfigError(

@@ -70,6 +70,8 @@ class DDPGAgent:
             copy.deepcopy(self.actor).requires_grad_(False) if config.actor_average_tau else None
         )
         self.critic_targets = [copy.deepcopy(c).requires_grad_(False) for c in self.critics]
+        # the cloned actor, frozen (``clone_anchor_weight``): set by start_targets_at_actor
+        self.actor_anchor: Actor | None = None
         self.actor_opt = _adam(list(self.actor.parameters()), config.actor_lr)
         self.critic_opt = _adam([p for c in self.critics for p in c.parameters()], config.critic_lr)
         self.target_pairs = [
@@ -142,10 +144,13 @@ class DDPGAgent:
     @torch.no_grad()
     def start_targets_at_actor(self) -> None:
         """The target actor (and the averaged one) become copies of the actor, as at
-        construction: after cloning, the critic's targets follow the cloned actor."""
+        construction: after cloning, the critic's targets follow the cloned actor. With
+        ``clone_anchor_weight`` the anchor becomes a frozen copy of it too."""
         for copy_ in (self.actor_target, self.actor_average):
             if copy_ is not None:
                 copy_.load_state_dict(self.actor.state_dict())
+        if self.config.clone_anchor_weight:
+            self.actor_anchor = copy.deepcopy(self.actor).requires_grad_(False)
 
     def state_dict(self) -> dict:
         return {
@@ -160,6 +165,11 @@ class DDPGAgent:
                 {}
                 if self.actor_average is None
                 else {"actor_average": self.actor_average.state_dict()}
+            ),
+            **(
+                {}
+                if self.actor_anchor is None
+                else {"actor_anchor": self.actor_anchor.state_dict()}
             ),
         }
 
@@ -183,3 +193,6 @@ class DDPGAgent:
         self.updates = int(state["updates"])
         if self.actor_average is not None:  # a state saved without it starts it at the actor
             self.actor_average.load_state_dict(state.get("actor_average", state["actor"]))
+        if self.config.clone_anchor_weight and "actor_anchor" in state:
+            self.actor_anchor = copy.deepcopy(self.actor).requires_grad_(False)
+            self.actor_anchor.load_state_dict(state["actor_anchor"])

@@ -18,8 +18,9 @@ The step (REFERENCE.md sections 1 and 5):
   ``actor_preact_weight * mean|Q_1(s, a)| * mean |z|^2`` on the actor's pre-activation ``z``;
   plus, with ``actor_rate_weight`` > 0, ``actor_rate_weight * mean|Q_1(s, a)| * mean
   |pi(s) - a_prev(s)|^2``, ``a_prev`` the previous step's executed action that the
-  observation carries, over the turn alone with ``actor_rate_turn_only``), and the target
-  networks move by ``tau``. Both the critic's and the actor's gradient are taken on the
+  observation carries, over the turn alone with ``actor_rate_turn_only``; plus, once a clone
+  exists, ``clone_anchor_weight * mean|Q_1(s, a)| * mean |pi(s) - pi_clone(s)|^2``,
+  ``pi_clone`` the actor as cloned, frozen), and the target networks move by ``tau``. Both the critic's and the actor's gradient are taken on the
   critic as it was before this step.
 - A pre-training step with ``demo_pretrain_mode='clone'`` is none of this: the actor alone
   descends :func:`clone_loss` (:meth:`app.learner.ddpg.DDPGAgent.clone`).
@@ -192,12 +193,15 @@ def action_change(pi: torch.Tensor, obs: torch.Tensor, config: LearnerConfig) ->
     return change
 
 
-def rate_gradient(
-    pi: torch.Tensor, obs: torch.Tensor, q: torch.Tensor, config: LearnerConfig
-) -> torch.Tensor:
-    """d/dpi of the action-rate term (see the module docstring)."""
-    scale = config.actor_rate_weight * q.abs().mean() * 2.0 / pi.shape[0]
-    return action_change(pi, obs, config) * scale
+def pull_loss(change: torch.Tensor, weight: float, q: torch.Tensor) -> torch.Tensor:
+    """``weight * mean|Q(s, a)| * mean over rows of |change|^2``: the action-rate term and the
+    clone anchor, each pulling the actor's action towards another one on every row."""
+    return weight * q.abs().mean() * change.square().sum(-1).mean()
+
+
+def pull_gradient(change: torch.Tensor, weight: float, q: torch.Tensor) -> torch.Tensor:
+    """d/dpi of :func:`pull_loss` (``change`` is ``pi`` minus a constant)."""
+    return change * (weight * q.abs().mean() * 2.0 / change.shape[0])
 
 
 def clone_loss(actor: Actor, batch: Batch) -> torch.Tensor:
@@ -297,9 +301,13 @@ def autograd_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
                 scale = cfg.actor_preact_weight * qs[0].detach().abs().mean()
                 actor_loss = actor_loss + scale * z.square().sum(-1).mean()
             if cfg.actor_rate_weight > 0:
-                scale = cfg.actor_rate_weight * qs[0].detach().abs().mean()
                 change = action_change(pi, batch.obs, cfg)
-                actor_loss = actor_loss + scale * change.square().sum(-1).mean()
+                actor_loss = actor_loss + pull_loss(change, cfg.actor_rate_weight, qs[0].detach())
+            if agent.actor_anchor is not None:
+                with torch.no_grad():
+                    anchor = agent.actor_anchor(batch.obs).float()
+                pull = pull_loss(pi - anchor, cfg.clone_anchor_weight, qs[0].detach())
+                actor_loss = actor_loss + pull
             bc_weight = bc_weight_now(cfg, agent.updates)
             if bc_weight > 0:
                 q, keep = qs[0].detach(), bc_keep(batch, qs[0].detach(), q_pi.detach(), cfg)
@@ -366,7 +374,11 @@ def handwritten_update(agent: DDPGAgent, batch: Batch) -> UpdateStats:
             if bc_weight > 0:
                 grad_pi += bc_gradient(a.action, batch, first.q, c_pi.q, cfg, bc_weight)
             if cfg.actor_rate_weight > 0:
-                grad_pi += rate_gradient(a.action, batch.obs, first.q, cfg)
+                change = action_change(a.action, batch.obs, cfg)
+                grad_pi += pull_gradient(change, cfg.actor_rate_weight, first.q)
+            if agent.actor_anchor is not None:
+                change = a.action - agent.actor_anchor(batch.obs)
+                grad_pi += pull_gradient(change, cfg.clone_anchor_weight, first.q)
             grad_z = None
             if cfg.actor_preact_weight > 0:
                 grad_z = preact_gradient(a.z, first.q, cfg)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -373,6 +375,57 @@ def test_action_rate_step_equals_the_autograd_loss_step(turn_only):
     change = (pi[:, [c - PREV_V for c in covered]] - batch.obs[:, covered]).square().sum(-1).mean()
     loss = -critic(batch.obs, pi).mean() + 0.5 * q.abs().mean() * change
     assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
+
+
+CLONE = dict(demo_pretrain_updates=2, demo_pretrain_mode="clone")
+
+
+def test_clone_anchor_step_equals_the_autograd_loss_step():
+    """The anchor written out: the actor's action against the frozen clone's on every row,
+    demonstrations or not; it starts when the clone is taken, and later actor steps leave it."""
+    cfg = TINY.replace(actor_lr=1e-2, clone_anchor_weight=0.5, **CLONE)
+    agent, reference = agent_and_reference(cfg)
+    assert agent.actor_anchor is None  # no clone yet: the term is off
+    for a in (agent, reference):
+        a.clone(random_batch(seed=5))
+        a.start_targets_at_actor()
+    clone = copy.deepcopy(reference.actor)
+    reference.update(random_batch(seed=6))  # the actors move away from the clone
+    agent.update(random_batch(seed=6))
+    batch = random_batch(seed=7)
+    critic, actor = reference.critic, reference.actor
+    with torch.no_grad():
+        q = critic(batch.obs, batch.actions)
+        anchor = clone(batch.obs)
+    assert not torch.allclose(actor(batch.obs), anchor)
+    agent.update(batch)
+    pi = actor(batch.obs)
+    loss = (
+        -critic(batch.obs, pi).mean() + 0.5 * q.abs().mean() * (pi - anchor).square().sum(-1).mean()
+    )
+    assert_one_adam_step_of(loss, actor, reference.actor_opt.state_dict(), 1e-2, agent.actor)
+    for p, c in zip(agent.actor_anchor.parameters(), clone.parameters(), strict=True):
+        assert torch.equal(p, c)
+
+
+def test_clone_anchor_survives_a_checkpoint_and_needs_a_clone():
+    cfg = TINY.replace(clone_anchor_weight=0.5, **CLONE)
+    agent = DDPGAgent(cfg, seed=0)
+    agent.clone(random_batch())
+    agent.start_targets_at_actor()
+    agent.update(random_batch(seed=1))
+    resumed = DDPGAgent(cfg, seed=1)
+    resumed.load_state_dict(agent.state_dict())
+    for p, c in zip(
+        resumed.actor_anchor.parameters(), agent.actor_anchor.parameters(), strict=True
+    ):
+        assert torch.equal(p, c)
+    assert "actor_anchor" not in DDPGAgent(cfg, seed=0).state_dict()  # no clone, no anchor
+    for bad in ({}, {"demo_pretrain_mode": "clone"}, {"demo_pretrain_updates": 2}):
+        with pytest.raises(LearnerConfigError, match="clone_anchor_weight"):
+            LearnerConfig(clone_anchor_weight=0.5, **bad)
+    with pytest.raises(LearnerConfigError, match="clone_anchor_weight"):
+        LearnerConfig(clone_anchor_weight=-0.5, **CLONE)
 
 
 def test_behaviour_cloning_without_kept_rows_adds_nothing():

@@ -163,6 +163,7 @@ def test_clone_pretraining_moves_the_actor_towards_the_demonstrations_and_nothin
         demo_pretrain_mode="clone",
         actor_lr=1e-3,
         actor_average_tau=0.01,
+        clone_anchor_weight=0.3,
         eval_every=0,
         checkpoint_every=20,
     )
@@ -181,7 +182,7 @@ def test_clone_pretraining_moves_the_actor_towards_the_demonstrations_and_nothin
     untouched = [c.state_dict() for c in fresh.critics]
     for trained, start in zip(state["critics"], untouched, strict=True):
         assert all(torch.equal(trained[k], v) for k, v in start.items())
-    for copy_ in ("actor_target", "actor_average"):  # they start at the cloned actor
+    for copy_ in ("actor_target", "actor_average", "actor_anchor"):  # they start at the clone
         assert all(torch.equal(state[copy_][k], v) for k, v in state["actor"].items())
 
 

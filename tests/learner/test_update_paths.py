@@ -40,9 +40,11 @@ def assert_same_networks(a: DDPGAgent, b: DDPGAgent) -> None:
      {"actor_rate_weight": 0.05, "actor_preact_weight": 0.01, "bc_weight": 0.4},
      {"actor_rate_weight": 0.05, "actor_rate_turn_only": True},
      {"actor_rate_weight": 0.05, "actor_rate_turn_only": True, "actor_previous_action": False},
-     {"actor_warmup_updates": 2}, {"bc_weight": 0.4, "bc_decay_updates": 2, "bc_q_filter": False}],
+     {"actor_warmup_updates": 2}, {"bc_weight": 0.4, "bc_decay_updates": 2, "bc_q_filter": False},
+     {"clone_anchor_weight": 0.3, "demo_pretrain_updates": 2, "demo_pretrain_mode": "clone",
+      "actor_rate_weight": 0.05}],
     ids=["", "bc", "preact", "crash", "n_step", "huber", "sincos", "rate", "rate_turn",
-         "blind_rate_turn", "actor_warmup", "bc_decay"],
+         "blind_rate_turn", "actor_warmup", "bc_decay", "clone_anchor"],
 )  # fmt: skip
 def test_fast_path_equals_autograd_for_every_preset(preset, terms):
     """Three steps (an actor step, a critic-only step under policy_delay 2, an actor step):
@@ -50,6 +52,9 @@ def test_fast_path_equals_autograd_for_every_preset(preset, terms):
     crash case sets one-step rows: the config refuses it with n-step, as td3fd-crowd has.)"""
     config = preset_config(preset, **SMALL, **terms)
     fast, slow = twins(config)
+    if config.clone_anchor_weight:  # an anchor away from the actor, so that it pulls at once
+        for agent in (fast, slow):
+            agent.actor_anchor = DDPGAgent(config, seed=1).actor.requires_grad_(False)
     # seeds 10-12 with n-step rows give a td3 critic weight a gradient of 1e-10, where Adam's
     # step (g / (|g| + 1e-8)) turns the two paths' rounding into a 0.05 lr difference
     base = 20 if config.n_step > 1 else 10
