@@ -13,15 +13,16 @@ The step (REFERENCE.md sections 1 and 5):
 - Every ``policy_delay``-th step (from step ``actor_warmup_updates`` on; the targets still move
   on that schedule before it) the actor descends ``-mean Q_1(s, pi(s))`` (plus, with
   ``bc_weight`` > 0, ``w * mean|Q_1(s, a)| * mean over kept demonstration rows of
-  |pi(s) - a|^2``, ``w`` the weight of :func:`bc_weight_now`; a row is kept when it is a demonstration and, with ``bc_q_filter``, when
-  ``Q_1(s, a) > Q_1(s, pi(s))``; plus, with ``actor_preact_weight`` > 0,
-  ``actor_preact_weight * mean|Q_1(s, a)| * mean |z|^2`` on the actor's pre-activation ``z``;
+  |pi(s) - a|^2``, ``w`` the weight of :func:`bc_weight_now`; a row is kept when it is a
+  demonstration and, with ``bc_q_filter``, when ``Q_1(s, a) > Q_1(s, pi(s))``; plus, with
+  ``actor_preact_weight`` > 0, ``actor_preact_weight * mean|Q_1(s, a)| * mean |z|^2`` on the
+  actor's pre-activation ``z``;
   plus, with ``actor_rate_weight`` > 0, ``actor_rate_weight * mean|Q_1(s, a)| * mean
   |pi(s) - a_prev(s)|^2``, ``a_prev`` the previous step's executed action that the
   observation carries, over the turn alone with ``actor_rate_turn_only``; plus, once a clone
   exists, ``clone_anchor_weight * mean|Q_1(s, a)| * mean |pi(s) - pi_clone(s)|^2``,
-  ``pi_clone`` the actor as cloned, frozen), and the target networks move by ``tau``. Both the critic's and the actor's gradient are taken on the
-  critic as it was before this step.
+  ``pi_clone`` the actor as cloned, frozen), and the target networks move by ``tau``. Both
+  the critic's and the actor's gradient are taken on the critic as it was before this step.
 - A pre-training step with ``demo_pretrain_mode='clone'`` is none of this: the actor alone
   descends :func:`clone_loss` (:meth:`app.learner.ddpg.DDPGAgent.clone`).
 - Priority ``p_i = delta_i^2 + lambda |grad_a Q_1(s_i, a_i)|^2 + eps`` plus ``eps_D`` for
