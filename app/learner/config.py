@@ -297,8 +297,11 @@ class LearnerConfig:
     reward fell from 7.5 to 1.7 a step within 200 steps of the release: the clone drove well on
     missions the players never drove, and nothing held it there.
     The anchor keeps the cloned behaviour everywhere as the prior the critics move it from
-    (a behaviour-regularised actor, as BRAC's, towards the pre-trained policy). Untried;
-    in no preset."""
+    (a behaviour-regularised actor, as BRAC's, towards the pre-trained policy). Measured
+    (session 35, cluttered, 5 seeds, 0.4 on session 33's ``clonehold``): it keeps the clone's
+    mistakes too. The actor stayed within 0.010-0.036 of the clone on its own states, its
+    served actors collided 7-9 times in 100 on 4 of 5 seeds (``clonehold``: 0-1 on all 5),
+    and 2 seeds still fell below 0 a step after the first updates, so it is in no preset."""
     actor_preact_weight: float = 0.0
     """Weight of the actor's mean squared pre-activation ``|z|^2`` (its outputs before the
     sigmoid and tanh) in its loss, in units of the batch's mean |Q(s, a)| as ``bc_weight``. In
