@@ -357,6 +357,17 @@ class LearnerConfig:
     its actions are worth. At 2,000 (``clonewarm``, seed 0) the fall came later and deeper:
     about 8 a step while held, then 0.93 over 7,500-10,000 and an evaluation of 0 arrivals at
     10,000, so no preset has it. 0 is the paper's method."""
+    demo_pretrain_after_warmup: bool = False
+    """Run the ``demo_pretrain_updates`` steps when the ``warmup_self_play_steps`` have ended,
+    just before the first gradient step, instead of before the first self-play step. Why: an
+    actor cloned first (``demo_pretrain_mode='clone'``) drives the warm-up like the players, so
+    the critics' first batches hold nothing but good drives, and the clone fell after its first
+    updates on 3 of 5 cluttered seeds (session 33, ``clonehold``); every remedy tried since
+    kept the clone driving the warm-up (docs/results/README.md, sessions 31-35). After it, the
+    warm-up is driven by the untrained actor, collisions included, as in the preset. The
+    pre-training then samples the whole buffer (the clone's loss still counts demonstration
+    rows only). Its steps are kept by the next checkpoint; a run stopped before that does
+    them again when resumed. Off: before self-play, DQfD's order."""
     demo_pretrain_mode: str = "td"
     """What the ``demo_pretrain_updates`` steps train. 'td': ordinary gradient steps (critic and
     actor, with the preset's losses) on the demonstrations alone, as DQfD. 'clone': the actor
@@ -547,6 +558,14 @@ class LearnerConfig:
             raise LearnerConfigError(
                 "learner config field 'clone_anchor_weight' needs demo_pretrain_mode='clone' "
                 "and 'demo_pretrain_updates' > 0: the anchor is the cloned actor"
+            )
+        if self.demo_pretrain_after_warmup and not (
+            self.demo_pretrain_updates and self.warmup_self_play_steps
+        ):
+            raise LearnerConfigError(
+                "learner config field 'demo_pretrain_after_warmup' needs "
+                "'demo_pretrain_updates' > 0 and 'warmup_self_play_steps' > 0: it moves the "
+                "pre-training to the warm-up's end"
             )
         if self.bc_decay_updates and not self.bc_weight:
             raise LearnerConfigError(

@@ -180,6 +180,8 @@ class Trainer:
         self.episode: _Episode | None = None
         self.stop_requested = False
         self.last_checkpoint_step = -1
+        self.pretrained = False
+        """Whether the ``demo_pretrain_updates`` steps are done (kept in the checkpoints)."""
         self._started = time.monotonic()
         self._trained_before = 0.0  # seconds of earlier starts of this run, from its checkpoint
 
@@ -222,6 +224,8 @@ class Trainer:
             self.update_credit = state["update_credit"]
             torch.set_rng_state(state["torch_rng"])
             self.last_checkpoint_step = state["env_steps"]
+            # before the flag existed, pre-training could only come before the first checkpoint
+            self.pretrained = bool(state.get("pretrained", True))
             self._trained_before = float(state.get("trained_s", 0.0))
             how = f"resumed from {latest.name}"
         if self.demo_sources:
@@ -423,6 +427,8 @@ class Trainer:
             return
         if self.env_steps < cfg.warmup_self_play_steps:
             return
+        if self._pretraining_due() and not self._pretrain_on_demos():
+            return  # stopped: the loop ends, a resume pre-trains again
         self.update_credit += cfg.updates_per_step
         while self.update_credit >= 1.0:
             self.update_credit -= 1.0
@@ -441,27 +447,36 @@ class Trainer:
             metrics = {**metrics, "hindsight_fraction": share}
         window.add(metrics)
 
+    def _pretraining_due(self) -> bool:
+        """Before the first self-play step of a fresh run, or with
+        ``demo_pretrain_after_warmup`` once the warm-up has ended; once per run."""
+        cfg = self.config
+        if not cfg.demo_pretrain_updates or self.pretrained:
+            return False
+        if cfg.demo_pretrain_after_warmup:
+            return self.env_steps >= cfg.warmup_self_play_steps
+        return self.env_steps == 0
+
     def _pretrain_on_demos(self) -> bool:
-        """``demo_pretrain_updates`` steps (``demo_pretrain_mode``) before any self-play, on a
-        fresh run only (a resumed run has them in its checkpoint); a checkpoint at step 0
-        keeps them.
+        """``demo_pretrain_updates`` steps (``demo_pretrain_mode``); before self-play a
+        checkpoint at step 0 keeps them, after the warm-up the next checkpoint does.
         Returns False when a stop request cut it short."""
         n, cfg = self.config.demo_pretrain_updates, self.config
-        if not n or self.env_steps or self.last_checkpoint_step >= 0:
-            return True
-        if self.buffer.n_sampleable < cfg.batch_size:
-            self._say(f"no pre-training: {self.buffer.n_sampleable} demonstrations < one batch")
+        self.pretrained = True  # once per run, even with too few demonstrations
+        if self._sampleable_demos() < cfg.batch_size:
+            self._say(f"no pre-training: {self._sampleable_demos()} demonstrations < one batch")
             return True
         clone = cfg.demo_pretrain_mode == "clone"
         window, next_report = _Window(time.monotonic()), time.monotonic() + cfg.heartbeat_s
         next_poll = time.monotonic() + cfg.pool_poll_s
         for done in range(1, n + 1):
             if self.stop_requested:
+                self.pretrained = False
                 return False
             if time.monotonic() >= next_poll:  # exclusions apply during pre-training too
                 self._tail_demos()
                 next_poll = time.monotonic() + cfg.pool_poll_s
-            if self.buffer.n_sampleable == 0:
+            if self._sampleable_demos() == 0:
                 self._say("pre-training stopped: every demonstration is held out")
                 break
             if clone:
@@ -472,12 +487,16 @@ class Trainer:
                 next_report = time.monotonic() + cfg.heartbeat_s
                 message = f"pre-training on {self.buffer.n_demo} demonstrations: {done}/{n} updates"
                 message += f" (cloning loss {float(loss):.4f})" if clone else ""
-                self.pool.heartbeat(self.run_id, "running", step=0, message=message)
+                self.pool.heartbeat(self.run_id, "running", step=self.env_steps, message=message)
                 self._say(message)
         if clone:
             self.agent.start_targets_at_actor()
-        self.checkpoint(run_eval=False)
+        if not self.env_steps:
+            self.checkpoint(run_eval=False)
         return True
+
+    def _sampleable_demos(self) -> int:
+        return self.buffer.n_demo - self.buffer.n_held_out
 
     def _say(self, message: str) -> None:
         if self.progress:
@@ -609,6 +628,7 @@ class Trainer:
             "trained_s": self._elapsed(),
             "episodes": self.episodes,
             "demo_watermark": self.demo_watermark,
+            "pretrained": self.pretrained,
             "config": self.config.to_dict(),
             "env_config": self.env_config.to_dict(),
             "world": self.world,
@@ -644,7 +664,7 @@ class Trainer:
             self.run_id, "running", step=self.env_steps, message=message, pid=os.getpid()
         )
         self._say(message)
-        if not self._pretrain_on_demos():
+        if self._pretraining_due() and not self._pretrain_on_demos():
             return "stopped"  # nothing saved: a restart pre-trains from scratch
         self.env = NavEnv(self.world, self.env_config)
         now = time.monotonic()

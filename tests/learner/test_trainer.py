@@ -186,6 +186,68 @@ def test_clone_pretraining_moves_the_actor_towards_the_demonstrations_and_nothin
         assert all(torch.equal(state[copy_][k], v) for k, v in state["actor"].items())
 
 
+def test_clone_after_the_warmup_runs_once_before_the_first_gradient_step(pool, tmp_path):
+    from app.learner.trainer import _Window
+    from app.learner.updates import clone_loss
+
+    store_scripted_episode(pool, seed=1)
+    store_scripted_episode(pool, seed=2)
+    config = tiny_config(
+        "td3fd-crowd",
+        warmup_self_play_steps=30,
+        demo_pretrain_updates=60,
+        demo_pretrain_mode="clone",
+        demo_pretrain_after_warmup=True,
+        actor_lr=1e-3,
+        eval_every=0,
+        checkpoint_every=40,
+    )
+    run_id = pool.create_run("cluttered", "td3fd-crowd", config.to_dict())
+    trainer = make_trainer(pool, run_id, "td3fd-crowd", config, 40, 0, tmp_path)
+    trainer.resume()
+    assert not trainer._pretraining_due()  # not before self-play
+    untrained = {k: v.clone() for k, v in trainer.agent.actor.state_dict().items()}
+    trainer.env = NavEnv("cluttered", SHORT_ENV)
+    window = _Window(0.0)
+    try:
+        while trainer.env_steps < 29:  # the warm-up drives the untrained actor
+            trainer._env_step()
+            trainer._maybe_update(window)
+        actor = trainer.agent.actor.state_dict()
+        assert not trainer.pretrained and all(
+            torch.equal(actor[k], v) for k, v in untrained.items()
+        )
+        trainer._env_step()
+        trainer._maybe_update(window)  # step 30: the clone, no TD step yet
+        assert trainer.pretrained and trainer.agent.updates == 0
+        while trainer.env_steps < 34:
+            trainer._env_step()
+            trainer._maybe_update(window)
+        assert trainer.agent.updates == 2
+    finally:
+        trainer.env.close()
+    assert pool.checkpoints(run_id) == []  # kept by the next checkpoint, not one of its own
+    batch = trainer.buffer.sample(256, config.per_beta0)  # own steps and demonstrations
+    fresh = make_trainer(pool, run_id, "td3fd-crowd", config, 40, 0, tmp_path).agent
+    with torch.no_grad():  # cloned, then two TD3 steps
+        assert float(clone_loss(trainer.agent.actor, batch)) < 0.6 * float(
+            clone_loss(fresh.actor, batch)
+        )
+    trainer.checkpoint(run_eval=False)
+    again = make_trainer(pool, run_id, "td3fd-crowd", config, 80, 0, tmp_path)
+    again.resume()
+    assert again.pretrained and not again._pretraining_due()  # once per run
+
+
+def test_clone_after_the_warmup_needs_a_warmup_and_pretraining():
+    from app.learner.config import LearnerConfigError
+
+    with pytest.raises(LearnerConfigError, match="demo_pretrain_after_warmup"):
+        tiny_config(demo_pretrain_updates=10, demo_pretrain_after_warmup=True)
+    with pytest.raises(LearnerConfigError, match="demo_pretrain_after_warmup"):
+        tiny_config("td3fd-crowd", demo_pretrain_after_warmup=True)
+
+
 def test_an_unknown_pretraining_mode_is_a_config_error():
     from app.learner.config import LearnerConfigError
 
