@@ -367,7 +367,11 @@ class LearnerConfig:
     warm-up is driven by the untrained actor, collisions included, as in the preset. The
     pre-training then samples the whole buffer (the clone's loss still counts demonstration
     rows only). Its steps are kept by the next checkpoint; a run stopped before that does
-    them again when resumed. Off: before self-play, DQfD's order."""
+    them again when resumed. Measured (session 36, cluttered, 5 seeds, on ``clonehold``): the
+    served actors arrived 92-97 times in 100 with 0-4 collisions, 1 seed of 5 on issue 13's
+    target (``clonehold``, on another recording: 3), and one seed still fell below 0 a step
+    after its first updates (another at 5,000-7,500), so it is in no preset. Off: before
+    self-play, DQfD's order."""
     demo_pretrain_mode: str = "td"
     """What the ``demo_pretrain_updates`` steps train. 'td': ordinary gradient steps (critic and
     actor, with the preset's losses) on the demonstrations alone, as DQfD. 'clone': the actor
