@@ -131,6 +131,11 @@ class ReplayBuffer:
         """Slots that sampling can return (the held-out demonstrations not counted)."""
         return len(self) - self.n_held_out
 
+    @property
+    def n_demo_sampleable(self) -> int:
+        """Demonstration slots that sampling can return (the held-out ones not counted)."""
+        return self.n_demo - self.n_held_out
+
     def add(
         self,
         obs: np.ndarray,

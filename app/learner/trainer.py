@@ -462,21 +462,22 @@ class Trainer:
         checkpoint at step 0 keeps them, after the warm-up the next checkpoint does.
         Returns False when a stop request cut it short."""
         n, cfg = self.config.demo_pretrain_updates, self.config
-        self.pretrained = True  # once per run, even with too few demonstrations
-        if self._sampleable_demos() < cfg.batch_size:
-            self._say(f"no pre-training: {self._sampleable_demos()} demonstrations < one batch")
+        if self.buffer.n_demo_sampleable < cfg.batch_size:
+            self._say(
+                f"no pre-training: {self.buffer.n_demo_sampleable} demonstrations < one batch"
+            )
+            self.pretrained = True  # once per run, even with too few demonstrations
             return True
         clone = cfg.demo_pretrain_mode == "clone"
         window, next_report = _Window(time.monotonic()), time.monotonic() + cfg.heartbeat_s
         next_poll = time.monotonic() + cfg.pool_poll_s
         for done in range(1, n + 1):
             if self.stop_requested:
-                self.pretrained = False
                 return False
             if time.monotonic() >= next_poll:  # exclusions apply during pre-training too
                 self._tail_demos()
                 next_poll = time.monotonic() + cfg.pool_poll_s
-            if self._sampleable_demos() == 0:
+            if self.buffer.n_demo_sampleable == 0:
                 self._say("pre-training stopped: every demonstration is held out")
                 break
             if clone:
@@ -491,12 +492,10 @@ class Trainer:
                 self._say(message)
         if clone:
             self.agent.start_targets_at_actor()
+        self.pretrained = True
         if not self.env_steps:
             self.checkpoint(run_eval=False)
         return True
-
-    def _sampleable_demos(self) -> int:
-        return self.buffer.n_demo - self.buffer.n_held_out
 
     def _say(self, message: str) -> None:
         if self.progress:
