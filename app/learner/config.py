@@ -240,7 +240,9 @@ class LearnerConfig:
     17/0/3 (arrivals/collisions/timeouts of 20; 82/0, 98/0, 89/1 in 100), every seed at
     issue 13's corridor target, where session 14's uncapped runs collided 4-7 times in 100;
     in the cluttered world, with 30,011 steps of which 88% of missions arrived, 0.25 circled
-    its goals on seed 0 (1/5 in 100) where the uncapped run arrived 97/2. So 1 stays."""
+    its goals on seed 0 (1/5 in 100) where the uncapped run arrived 97/2. So 1 stays. Session 37:
+    uncapped, today's ``td3fd-crowd`` with 30,015 corridor steps (its quality minimum dropping
+    26 of the 30 timed-out missions) served 20/0/0 on all 5 seeds, 95-99 of 100 final."""
     use_demos: bool = True
     """Load human and scripted transitions from the pool as permanent demonstrations."""
     demo_quality_min: float = 0.0
