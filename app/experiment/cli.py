@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     from app.client.personas import parse_mix
     from app.experiment import recording, runner
     from app.experiment.figures import write_figures
-    from app.experiment.report import ReportConfig, summarize
+    from app.experiment.report import ReportConfig, split_unevaluated, summarize
     from app.experiment.results_md import render
     from app.game.worlds import list_worlds
     from app.storage.pool import Pool
@@ -180,9 +180,7 @@ def run(args: argparse.Namespace) -> int:
         pool.close()
         if baseline is not None:
             baseline.close()
-    # a run that never started is no seed that "never got there": leave it out, and say so
-    not_run = [r for r in records if r.status == "starting" and not r.reward]
-    records = [r for r in records if r not in not_run]
+    records, unevaluated = split_unevaluated(records)
     report = ReportConfig()
     summary = summarize(records, report)
     machine = machine_summary()  # before the figures change tracked files (a "-dirty" commit)
@@ -201,7 +199,11 @@ def run(args: argparse.Namespace) -> int:
         demos=demos,
         summary=summary,
         runs=records,
-        not_run=[f"{r.method} seed {r.seed}" for r in not_run],
+        not_run=[
+            f"{r.method} seed {r.seed}"
+            + (f" ({r.status} at step {r.reward[-1][0]:,})" if r.reward else "")
+            for r in unevaluated
+        ],
         planned_seeds=config.seeds,
         figures=figures,
         report=report,

@@ -91,6 +91,15 @@ class RunRecord:
     """The :data:`COLLAPSE_METRICS` series."""
 
 
+def split_unevaluated(runs: list[RunRecord]) -> tuple[list[RunRecord], list[RunRecord]]:
+    """``(measured, unevaluated)``: a run with no evaluation that did not end on its own (not
+    started, still on its first stretch, or stopped before its first evaluation, as at a
+    session's cutoff) was never measured, so it is left out of the figures instead of being
+    counted as a seed that "never got there". A finished or failed run stays in as it is."""
+    unevaluated = [r for r in runs if not r.evals and r.status not in ("finished", "failed")]
+    return [r for r in runs if r not in unevaluated], unevaluated
+
+
 @dataclass(frozen=True)
 class ReportConfig:
     reach_tolerance: float = 0.05

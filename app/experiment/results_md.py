@@ -232,7 +232,7 @@ def render(
     ``baseline_text`` says where the methods without demonstrations come from when they were
     not trained in this experiment's pool (``--baseline-from``); ``title`` is the page's name
     where it is more than the world's (a crowd page adds its mix and dose); ``planned_seeds``
-    is the experiment's seeds per method, of which ``not_run`` names the ones not trained yet."""
+    is the experiment's seeds per method, of which ``not_run`` names the ones not evaluated yet."""
     methods = summary.methods
     seeds = sorted({r.seed for r in runs})
     missions = max((e["missions"] for r in runs for e in r.evals), default=0)
@@ -264,7 +264,11 @@ def render(
         "",
         *_unfinished(runs),
         *(
-            [f"**Not run yet** (left out of every figure): {', '.join(not_run)}.", ""]
+            [
+                "**Not evaluated yet** (not started, or stopped before a first evaluation; left "
+                f"out of every figure): {', '.join(not_run)}.",
+                "",
+            ]
             if not_run
             else []
         ),

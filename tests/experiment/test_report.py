@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from app.experiment.figures import write_figures
-from app.experiment.report import ReportConfig, RunRecord, band, first_collision_free, summarize
+from app.experiment.report import (
+    ReportConfig,
+    RunRecord,
+    band,
+    first_collision_free,
+    split_unevaluated,
+    summarize,
+)
 from app.experiment.results_md import render
 
 
@@ -413,3 +420,20 @@ def test_the_served_target_is_not_met_while_seeds_are_not_run():
     assert "| td3fd | 2 of 2 (3 not run) | no |" in page[5]
     assert "| ddpg | 0 of 5 | no |" in page[5]
     assert "median step over seeds | 20,000 | 5,000 |" in page[5]  # whole steps, not 5,000.0
+
+
+def test_a_run_stopped_before_its_first_evaluation_is_left_out_not_counted_as_never():
+    """Session 37 stopped a seed at its cutoff at step 1,131, before any evaluation: counted
+    in, it was a seed that never got a collision-free evaluation (infinity in the interval),
+    though nothing of it was measured. A failed or finished run stays in, measured as it is."""
+    data = runs()
+    stopped = RunRecord("ddpgfd", 3, 13, ramp(3_000, 6.0, last=1_000), [], [], status="stopped")
+    unstarted = RunRecord("ddpgfd", 4, 14, [], [], [], status="starting")
+    failed = RunRecord("ddpg", 3, 3, ramp(15_000, 5.0, last=1_000), [], [], status="failed")
+    measured, unevaluated = split_unevaluated([*data, stopped, unstarted, failed])
+    assert unevaluated == [stopped, unstarted]
+    assert measured == [*data, failed]
+    summary = summarize([*data, stopped])
+    assert summary.seed_figures["ddpgfd"]["collision_free"][3] == float("inf")  # what it cost
+    clean = summarize(split_unevaluated([*data, stopped])[0])
+    assert len(clean.seed_figures["ddpgfd"]["collision_free"]) == 3
