@@ -199,11 +199,7 @@ def run(args: argparse.Namespace) -> int:
         demos=demos,
         summary=summary,
         runs=records,
-        not_run=[
-            f"{r.method} seed {r.seed}"
-            + (f" ({r.status} at step {r.reward[-1][0]:,})" if r.reward else "")
-            for r in unevaluated
-        ],
+        unevaluated=unevaluated,
         planned_seeds=config.seeds,
         figures=figures,
         report=report,

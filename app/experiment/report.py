@@ -96,8 +96,11 @@ def split_unevaluated(runs: list[RunRecord]) -> tuple[list[RunRecord], list[RunR
     started, still on its first stretch, or stopped before its first evaluation, as at a
     session's cutoff) was never measured, so it is left out of the figures instead of being
     counted as a seed that "never got there". A finished or failed run stays in as it is."""
-    unevaluated = [r for r in runs if not r.evals and r.status not in ("finished", "failed")]
-    return [r for r in runs if r not in unevaluated], unevaluated
+    unmeasured = [not r.evals and r.status not in ("finished", "failed") for r in runs]
+    return (
+        [r for r, out in zip(runs, unmeasured, strict=True) if not out],
+        [r for r, out in zip(runs, unmeasured, strict=True) if out],
+    )
 
 
 @dataclass(frozen=True)

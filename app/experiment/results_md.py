@@ -36,12 +36,26 @@ def _unfinished(runs: list[RunRecord]) -> list[str]:
     short = [r for r in runs if r.status != "finished"]
     if not short:
         return []
-    names = ", ".join(
-        f"{r.method} seed {r.seed} (run {r.run_id}, {r.status} at step "
-        f"{r.reward[-1][0] if r.reward else 0:,})"
-        for r in short
-    )
+    names = ", ".join(f"{r.method} seed {r.seed} (run {r.run_id}, {_stopped_at(r)})" for r in short)
     return [f"**Not every run finished**: {names}. Their curves end where they stopped.", ""]
+
+
+def _unevaluated(runs: list[RunRecord]) -> list[str]:
+    """The runs left out of every figure because nothing of them was measured yet."""
+    if not runs:
+        return []
+    names = ", ".join(
+        f"{r.method} seed {r.seed}" + (f" ({_stopped_at(r)})" if r.reward else "") for r in runs
+    )
+    return [
+        "**Not evaluated yet** (not started, or stopped before a first evaluation; left out of "
+        f"every figure): {names}.",
+        "",
+    ]
+
+
+def _stopped_at(run: RunRecord) -> str:
+    return f"{run.status} at step {run.reward[-1][0] if run.reward else 0:,}"
 
 
 def _commits(runs: list[RunRecord]) -> str:
@@ -221,7 +235,7 @@ def render(
     figures: list[Path],
     report: ReportConfig,
     variants: dict[str, str] | None = None,
-    not_run: list[str] | None = None,
+    unevaluated: list[RunRecord] | None = None,
     planned_seeds: int | None = None,
     demo_text: str = "scripted steps recorded through the game websocket (the stand-in for "
     "the paper's human players; labelled `scripted`)",
@@ -232,7 +246,8 @@ def render(
     ``baseline_text`` says where the methods without demonstrations come from when they were
     not trained in this experiment's pool (``--baseline-from``); ``title`` is the page's name
     where it is more than the world's (a crowd page adds its mix and dose); ``planned_seeds``
-    is the experiment's seeds per method, of which ``not_run`` names the ones not evaluated yet."""
+    is the experiment's seeds per method; ``unevaluated`` are the runs left out of the figures
+    (:func:`app.experiment.report.split_unevaluated`), named on the page."""
     methods = summary.methods
     seeds = sorted({r.seed for r in runs})
     missions = max((e["missions"] for r in runs for e in r.evals), default=0)
@@ -263,15 +278,7 @@ def render(
         "restart; time when it was stopped excluded), with the runs sharing the machine as listed above.",
         "",
         *_unfinished(runs),
-        *(
-            [
-                "**Not evaluated yet** (not started, or stopped before a first evaluation; left "
-                f"out of every figure): {', '.join(not_run)}.",
-                "",
-            ]
-            if not_run
-            else []
-        ),
+        *_unevaluated(unevaluated or []),
         *_variants(variants),
         "## Headline",
         "",

@@ -437,3 +437,9 @@ def test_a_run_stopped_before_its_first_evaluation_is_left_out_not_counted_as_ne
     assert summary.seed_figures["ddpgfd"]["collision_free"][3] == float("inf")  # what it cost
     clean = summarize(split_unevaluated([*data, stopped])[0])
     assert len(clean.seed_figures["ddpgfd"]["collision_free"]) == 3
+    page = render(
+        world="cluttered", mode="quick", command="c", machine="m", measured="now", demos=1,
+        summary=clean, runs=data, figures=[], report=ReportConfig(),
+        unevaluated=[stopped, unstarted],
+    )  # fmt: skip
+    assert "ddpgfd seed 3 (stopped at step 1,000), ddpgfd seed 4." in page
