@@ -23,7 +23,7 @@ NOISE_KINDS = ("gaussian", "ou")
 PRECISIONS = ("float32", "bfloat16")
 DEVICES = ("auto", "cpu", "cuda")
 HEADING_INPUTS = ("angle", "sincos")
-PRETRAIN_MODES = ("td", "clone")
+PRETRAIN_MODES = ("td", "clone", "guide")
 
 
 @dataclass(frozen=True)
@@ -387,8 +387,21 @@ class LearnerConfig:
     31 (cluttered, 2,000 clone steps, seeds 0-1): it reached ddpg's plateau at step 1,005, a
     ratio of 0.06, but fell after the first update and held the level only from 0.61 of
     ddpg's steps (the preset 0.35); its served actors 99/100 with 0 collisions, as the preset's.
-    So no preset has it yet. Clone steps add nothing to the players' credit: they have no TD
-    error to tally."""
+    So no preset has it yet. 'guide': the same cloning trains a separate actor, the *guide*
+    (blind to the previous action, as sessions 33-36's clones), which is then frozen and
+    drives self-play, exploration noise and near starts included, until the actor's periodic
+    evaluation scores at least the guide's on the same missions (the ranking rule's score;
+    the guide is evaluated once, when cloned); each later evaluation decides again which of
+    the two drives. The actor, its targets and its losses are the preset's and are never
+    cloned, and checkpoints hold the actor, never the guide. Why: every clone above drove well
+    from its first step and then fell, because the clone was the actor the critics' gradients
+    moved (sessions 31-36); a frozen guide cannot fall, so the training curve starts at the
+    players' level (jump-start RL, Uchendu et al. 2023), while the actor a user gets learns as
+    the preset's does, from the guide's drives and the demonstrations. The training curve is
+    then the driver's, guide or actor, which the metric ``guide_drives`` (1 while the guide
+    drives, at each evaluation) tells apart. The risk is the actor's: it learns off-policy
+    from another policy's drives until it drives itself (Fujimoto et al. 2019). Clone steps
+    add nothing to the players' credit: they have no TD error to tally."""
 
     # exploration
     noise: str = "gaussian"
@@ -564,6 +577,18 @@ class LearnerConfig:
             raise LearnerConfigError(
                 "learner config field 'clone_anchor_weight' needs demo_pretrain_mode='clone' "
                 "and 'demo_pretrain_updates' > 0: the anchor is the cloned actor"
+            )
+        if self.demo_pretrain_mode == "guide" and not (
+            self.demo_pretrain_updates
+            and self.eval_every
+            and self.eval_missions
+            and not self.demo_pretrain_after_warmup
+        ):
+            raise LearnerConfigError(
+                "learner config field demo_pretrain_mode='guide' needs "
+                "'demo_pretrain_updates' > 0 (the guide is cloned before the first self-play "
+                "step, so not 'demo_pretrain_after_warmup') and periodic evaluations "
+                "('eval_every' and 'eval_missions' > 0), which decide when the actor drives"
             )
         if self.demo_pretrain_after_warmup and not (
             self.demo_pretrain_updates and self.warmup_self_play_steps

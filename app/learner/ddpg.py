@@ -81,6 +81,15 @@ class DDPGAgent:
             )
         ]
         self.updates = 0
+        # ``demo_pretrain_mode='guide'``: a blind actor of its own, cloned, then frozen; made
+        # last so that the networks above start as the preset's do
+        self.guide: Actor | None = None
+        self.guide_opt: torch.optim.Adam | None = None
+        if config.demo_pretrain_mode == "guide":
+            self.guide = Actor(
+                config.hidden, heading_input=config.heading_input, previous_action=False
+            ).to(self.device)
+            self.guide_opt = _adam(list(self.guide.parameters()), config.actor_lr)
 
     @property
     def critic(self) -> Critic:
@@ -105,6 +114,11 @@ class DDPGAgent:
     def act_served(self, obs: np.ndarray) -> np.ndarray:
         """The same from :attr:`served_actor` (what evaluations drive)."""
         return self._act(self.served_actor, obs)
+
+    @torch.no_grad()
+    def act_guide(self, obs: np.ndarray) -> np.ndarray:
+        """The same from the guide (``demo_pretrain_mode='guide'``)."""
+        return self._act(self.guide, obs)
 
     def _act(self, actor: Actor, obs: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
@@ -133,13 +147,22 @@ class DDPGAgent:
         return step(self, self._on_device(batch))
 
     def clone(self, batch: Batch) -> torch.Tensor:
-        """One behaviour-cloning step of the actor alone (``demo_pretrain_mode='clone'``);
-        returns its loss. Not counted in ``updates``, which pace the actor's delayed steps."""
-        loss = clone_loss(self.actor, self._on_device(batch))
-        self.actor_opt.zero_grad(set_to_none=True)
+        """One behaviour-cloning step of the actor alone (``demo_pretrain_mode='clone'``), or
+        of the guide (``'guide'``); returns its loss. Not counted in ``updates``, which pace
+        the actor's delayed steps."""
+        net, opt = (
+            (self.actor, self.actor_opt) if self.guide is None else (self.guide, self.guide_opt)
+        )
+        loss = clone_loss(net, self._on_device(batch))
+        opt.zero_grad(set_to_none=True)
         loss.backward()
-        self.actor_opt.step()
+        opt.step()
         return loss.detach()
+
+    def freeze_guide(self) -> None:
+        """The cloned guide drives from now on and never learns again."""
+        self.guide.requires_grad_(False)
+        self.guide_opt = None
 
     @torch.no_grad()
     def start_targets_at_actor(self) -> None:
@@ -171,6 +194,7 @@ class DDPGAgent:
                 if self.actor_anchor is None
                 else {"actor_anchor": self.actor_anchor.state_dict()}
             ),
+            **({} if self.guide is None else {"guide": self.guide.state_dict()}),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -196,3 +220,6 @@ class DDPGAgent:
         if self.config.clone_anchor_weight and "actor_anchor" in state:
             self.actor_anchor = copy.deepcopy(self.actor).requires_grad_(False)
             self.actor_anchor.load_state_dict(state["actor_anchor"])
+        if self.guide is not None and "guide" in state:
+            self.guide.load_state_dict(state["guide"])
+            self.freeze_guide()

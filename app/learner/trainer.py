@@ -53,6 +53,7 @@ from app.learner.noise import ExplorationNoise
 from app.learner.policy import model_card
 from app.learner.replay import ReplayBuffer
 from app.learner.run_end import RunEnd
+from app.storage.checkpoint_ranking import score
 from app.storage.models import DEFAULT_DEMO_SOURCES
 
 AGENT_SOURCE = "agent"
@@ -182,6 +183,10 @@ class Trainer:
         self.last_checkpoint_step = -1
         self.pretrained = False
         """Whether the ``demo_pretrain_updates`` steps are done (kept in the checkpoints)."""
+        self.guide_eval: dict | None = None
+        """The guide's evaluation on the periodic missions (``demo_pretrain_mode='guide'``),
+        which the actor's must match before it drives."""
+        self.guide_drives = False
         self._started = time.monotonic()
         self._trained_before = 0.0  # seconds of earlier starts of this run, from its checkpoint
 
@@ -226,6 +231,8 @@ class Trainer:
             self.last_checkpoint_step = state["env_steps"]
             # before the flag existed, pre-training could only come before the first checkpoint
             self.pretrained = bool(state.get("pretrained", True))
+            self.guide_eval = state.get("guide_eval")
+            self.guide_drives = bool(state.get("guide_drives", False))
             self._trained_before = float(state.get("trained_s", 0.0))
             how = f"resumed from {latest.name}"
         if self.demo_sources:
@@ -346,7 +353,8 @@ class Trainer:
         if self.episode is None:
             self._start_episode()
         ep = self.episode
-        action = self.noise.perturb(self.agent.act(ep.obs), self.env_steps)
+        act = self.agent.act_guide if self.guide_drives else self.agent.act
+        action = self.noise.perturb(act(ep.obs), self.env_steps)
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         row = (ep.obs, action, np.float32(reward), next_obs, terminated, truncated)
         ep.rows.append(row)
@@ -468,7 +476,7 @@ class Trainer:
             )
             self.pretrained = True  # once per run, even with too few demonstrations
             return True
-        clone = cfg.demo_pretrain_mode == "clone"
+        clone = cfg.demo_pretrain_mode in ("clone", "guide")
         window, next_report = _Window(time.monotonic()), time.monotonic() + cfg.heartbeat_s
         next_poll = time.monotonic() + cfg.pool_poll_s
         for done in range(1, n + 1):
@@ -490,12 +498,51 @@ class Trainer:
                 message += f" (cloning loss {float(loss):.4f})" if clone else ""
                 self.pool.heartbeat(self.run_id, "running", step=self.env_steps, message=message)
                 self._say(message)
-        if clone:
+        if cfg.demo_pretrain_mode == "clone":
             self.agent.start_targets_at_actor()
+        elif cfg.demo_pretrain_mode == "guide":
+            self._evaluate_guide()
         self.pretrained = True
         if not self.env_steps:
             self.checkpoint(run_eval=False)
         return True
+
+    def _evaluate_guide(self) -> None:
+        """Freeze the cloned guide and score it on the periodic missions; it drives until the
+        actor's evaluation scores as well (``demo_pretrain_mode='guide'``)."""
+        self.agent.freeze_guide()
+        n = self.config.eval_missions
+        result = evaluate(
+            self.agent.act_guide,
+            self.world,
+            n,
+            env_config=self.env_config,
+            record=self._alive("evaluating the guide", n),
+        )
+        self.guide_eval, self.guide_drives = result.to_dict(), True
+        self.pool.add_metrics(
+            self.run_id,
+            self.env_steps,
+            {
+                "guide_arrivals": float(result.arrivals),
+                "guide_collisions": float(result.collisions),
+                "guide_drives": 1.0,
+            },
+        )
+        self._say(
+            f"the guide arrived in {result.arrivals}/{n} missions, collided in "
+            f"{result.collisions}; it drives until the actor scores as well"
+        )
+
+    def _choose_driver(self, eval_results: dict) -> None:
+        """After an evaluation of the actor: the better of it and the guide drives (ties to
+        the actor), by the ranking rule's score."""
+        if self.guide_eval is None:
+            return
+        self.guide_drives = score(eval_results) < score(self.guide_eval)
+        self.pool.add_metrics(
+            self.run_id, self.env_steps, {"guide_drives": float(self.guide_drives)}
+        )
 
     def _say(self, message: str) -> None:
         if self.progress:
@@ -604,6 +651,7 @@ class Trainer:
             # what the learner had spent when this evaluation began (earlier ones included)
             eval_results = {**result.to_dict(), "trained_s": round(trained_s, 1)}
             self.pool.add_metrics(self.run_id, self.env_steps, result.metrics())
+            self._choose_driver(eval_results)
         card = model_card(
             hidden=self.config.hidden,
             heading_input=self.config.heading_input,
@@ -628,6 +676,8 @@ class Trainer:
             "episodes": self.episodes,
             "demo_watermark": self.demo_watermark,
             "pretrained": self.pretrained,
+            "guide_eval": self.guide_eval,
+            "guide_drives": self.guide_drives,
             "config": self.config.to_dict(),
             "env_config": self.env_config.to_dict(),
             "world": self.world,

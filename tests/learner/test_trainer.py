@@ -186,6 +186,82 @@ def test_clone_pretraining_moves_the_actor_towards_the_demonstrations_and_nothin
         assert all(torch.equal(state[copy_][k], v) for k, v in state["actor"].items())
 
 
+def test_the_guide_is_cloned_apart_frozen_and_drives_until_the_actor_scores_as_well(pool, tmp_path):
+    from app.learner.ddpg import DDPGAgent
+    from app.learner.updates import clone_loss
+
+    store_scripted_episode(pool, seed=1)
+    store_scripted_episode(pool, seed=2)
+    config = tiny_config(
+        "td3fd-crowd",
+        demo_pretrain_updates=100,
+        demo_pretrain_mode="guide",
+        actor_lr=1e-3,
+        eval_every=20,
+        eval_missions=2,
+        checkpoint_every=20,
+    )
+    run_id = pool.create_run("cluttered", "td3fd-crowd", config.to_dict())
+    trainer = make_trainer(pool, run_id, "td3fd-crowd", config, 20, 0, tmp_path)
+    trainer.resume()
+    fresh = DDPGAgent(config, seed=0)
+    batch = trainer.buffer.sample(256, config.per_beta0)
+    with torch.no_grad():
+        before = float(clone_loss(trainer.agent.guide, batch))
+    assert trainer._pretrain_on_demos()
+    with torch.no_grad():
+        assert float(clone_loss(trainer.agent.guide, batch)) < 0.7 * before
+    assert not trainer.agent.guide.input.previous_action  # blind, as the clones were
+    assert not any(p.requires_grad for p in trainer.agent.guide.parameters())
+    state = load_state(latest_checkpoint(tmp_path, run_id))  # the step-0 checkpoint
+    for name, net in (("actor", fresh.actor), ("actor_target", fresh.actor_target)):
+        assert all(torch.equal(state["agent"][name][k], v) for k, v in net.state_dict().items())
+    assert trainer.guide_drives and state["guide_drives"]
+    assert state["guide_eval"]["missions"] == 2 == trainer.guide_eval["missions"]
+    series = pool.metrics(run_id)
+    assert series["guide_drives"] == [(0, 1.0)] and "guide_arrivals" in series
+
+    driven = []
+    guide_act = trainer.agent.act_guide
+    trainer.agent.act_guide = lambda obs: driven.append(1) or guide_act(obs)
+    trainer.env = NavEnv("cluttered", SHORT_ENV)
+    try:
+        trainer._env_step()
+    finally:
+        trainer.env.close()
+    assert driven == [1]  # the guide chose the step's action
+
+    better = {**trainer.guide_eval, "arrivals": 2, "collisions": 0, "mean_return": 1e9}
+    trainer._choose_driver(better)
+    assert not trainer.guide_drives
+    worse = {**trainer.guide_eval, "arrivals": 0, "collisions": 2, "mean_return": -1e9}
+    trainer._choose_driver(worse)
+    assert trainer.guide_drives  # decided again at each evaluation
+
+    again = make_trainer(pool, run_id, "td3fd-crowd", config, 40, 0, tmp_path)
+    again.resume()
+    assert again.pretrained and again.guide_drives and again.guide_eval == trainer.guide_eval
+    for k, v in trainer.agent.guide.state_dict().items():
+        assert torch.equal(again.agent.guide.state_dict()[k], v)
+
+
+def test_a_guide_needs_pretraining_before_self_play_and_periodic_evaluations():
+    from app.learner.config import LearnerConfigError
+
+    for overrides in (
+        dict(demo_pretrain_updates=0),
+        dict(eval_every=0),
+        dict(eval_missions=0),
+        dict(warmup_self_play_steps=10, demo_pretrain_after_warmup=True),
+    ):
+        with pytest.raises(LearnerConfigError, match="demo_pretrain_mode='guide'"):
+            tiny_config(
+                "td3fd-crowd",
+                demo_pretrain_mode="guide",
+                **{"demo_pretrain_updates": 10, **overrides},
+            )
+
+
 def test_clone_after_the_warmup_runs_once_before_the_first_gradient_step(pool, tmp_path):
     from app.learner.trainer import _Window
     from app.learner.updates import clone_loss
