@@ -400,8 +400,19 @@ class LearnerConfig:
     the preset's does, from the guide's drives and the demonstrations. The training curve is
     then the driver's, guide or actor, which the metric ``guide_drives`` (1 while the guide
     drives, at each evaluation) tells apart. The risk is the actor's: it learns off-policy
-    from another policy's drives until it drives itself (Fujimoto et al. 2019). Clone steps
+    from another policy's drives until it drives itself (Fujimoto et al. 2019), and with the
+    guide on every mission it did not learn (session 39; see ``guide_share``). Clone steps
     add nothing to the players' credit: they have no TD error to tally."""
+
+    guide_share: float = 1.0
+    """With ``demo_pretrain_mode='guide'``: while the guide drives, the share of self-play
+    missions it drives (each mission drawn, seeded by the run seed and the mission number);
+    the actor drives the others. Why: with 1 (the guide on every mission) the actor never
+    drove and its evaluations had 0 arrivals at every step to 15,000 on 2 of 2 cluttered seeds
+    (docs/results/README.md, session 39), as an actor that learns only from another policy's
+    drives does (Fujimoto et al. 2019); below 1 it has drives of its own to learn from, and
+    the guide's add good drives as a larger dose of demonstrations would. Once the actor
+    scores as well as the guide, the actor drives every mission, whatever the share."""
 
     # exploration
     noise: str = "gaussian"
@@ -577,6 +588,15 @@ class LearnerConfig:
             raise LearnerConfigError(
                 "learner config field 'clone_anchor_weight' needs demo_pretrain_mode='clone' "
                 "and 'demo_pretrain_updates' > 0: the anchor is the cloned actor"
+            )
+        if not 0.0 < self.guide_share <= 1.0:
+            raise LearnerConfigError(
+                f"learner config field 'guide_share' must be in (0, 1], got {self.guide_share!r}"
+            )
+        if self.guide_share != 1.0 and self.demo_pretrain_mode != "guide":
+            raise LearnerConfigError(
+                "learner config field 'guide_share' needs demo_pretrain_mode='guide': it is "
+                "the share of missions the guide drives"
             )
         if self.demo_pretrain_mode == "guide" and not (
             self.demo_pretrain_updates

@@ -72,6 +72,8 @@ world's final-evaluation starts lie within 0.9 m (``scripts/collision-starts``, 
 so 64 tries all miss about once in 7,000 episodes."""
 NEAR_START_STREAM = 1
 """Third entry of the near-start seed stream's key, apart from :func:`episode_seed`'s."""
+GUIDE_STREAM = 2
+"""Third entry of the key of the draw that gives a mission to the guide (``guide_share``)."""
 
 
 @dataclass
@@ -81,6 +83,7 @@ class _Episode:
     pool_id: int | None = None  # created with its first stored block: never an empty one
     rows: list[tuple] = field(default_factory=list)  # steps not yet written to the pool
     total: float = 0.0
+    guided: bool = False  # driven by the guide (``demo_pretrain_mode='guide'``)
     # with hindsight goals only: (x, y, yaw) before each step and after the last, and every
     # step's (obs, action, next_obs, reward less its goal terms, collided)
     poses: list[tuple] = field(default_factory=list)
@@ -310,9 +313,18 @@ class Trainer:
         seed, obs, info = self._reset()
         self.episodes += 1
         self.noise.reset()
-        self.episode = _Episode(seed, obs)
+        self.episode = _Episode(seed, obs, guided=self._guide_takes_mission())
         if self.config.hindsight_goals:
             self.episode.poses.append(info["pose"])
+
+    def _guide_takes_mission(self) -> bool:
+        """While the guide drives, it takes each mission with probability ``guide_share``."""
+        share = self.config.guide_share
+        if not self.guide_drives or share >= 1.0:
+            return self.guide_drives
+        return bool(
+            np.random.default_rng([self.seed, self.episodes, GUIDE_STREAM]).random() < share
+        )
 
     def _reset(self) -> tuple[int, np.ndarray, dict]:
         """Reset the env for the next episode: its own seed or, with probability
@@ -353,7 +365,7 @@ class Trainer:
         if self.episode is None:
             self._start_episode()
         ep = self.episode
-        act = self.agent.act_guide if self.guide_drives else self.agent.act
+        act = self.agent.act_guide if ep.guided else self.agent.act
         action = self.noise.perturb(act(ep.obs), self.env_steps)
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         row = (ep.obs, action, np.float32(reward), next_obs, terminated, truncated)

@@ -245,6 +245,37 @@ def test_the_guide_is_cloned_apart_frozen_and_drives_until_the_actor_scores_as_w
         assert torch.equal(again.agent.guide.state_dict()[k], v)
 
 
+def test_the_guide_takes_its_share_of_missions_while_it_drives(pool, tmp_path):
+    from app.learner.config import LearnerConfigError
+
+    config = tiny_config(
+        "td3fd-crowd", demo_pretrain_updates=10, demo_pretrain_mode="guide", guide_share=0.5
+    )
+    run_id = pool.create_run("cluttered", "td3fd-crowd", config.to_dict())
+    trainer = make_trainer(pool, run_id, "td3fd-crowd", config, 20, 0, tmp_path)
+
+    def draws() -> list[bool]:
+        taken = []
+        for episode in range(200):
+            trainer.episodes = episode
+            taken.append(trainer._guide_takes_mission())
+        return taken
+
+    assert not any(draws())  # the guide does not drive yet
+    trainer.guide_drives = True
+    first = draws()
+    assert 70 < sum(first) < 130 and draws() == first  # about half, the same on a rerun
+    whole = make_trainer(
+        pool, run_id, "td3fd-crowd", config.replace(guide_share=1.0), 20, 0, tmp_path
+    )
+    whole.guide_drives = True
+    assert whole._guide_takes_mission()
+    with pytest.raises(LearnerConfigError, match="guide_share"):
+        tiny_config(guide_share=0.5)  # no guide
+    with pytest.raises(LearnerConfigError, match="guide_share"):
+        config.replace(guide_share=0.0)
+
+
 def test_a_guide_needs_pretraining_before_self_play_and_periodic_evaluations():
     from app.learner.config import LearnerConfigError
 
