@@ -412,7 +412,11 @@ class LearnerConfig:
     (docs/results/README.md, session 39), as an actor that learns only from another policy's
     drives does (Fujimoto et al. 2019); below 1 it has drives of its own to learn from, and
     the guide's add good drives as a larger dose of demonstrations would. Once the actor
-    scores as well as the guide, the actor drives every mission, whatever the share."""
+    scores as well as the guide, the actor drives every mission, whatever the share. Session
+    39 (cluttered, 1,002 expert keyboard steps, seeds 0-1, 0.5): the actor took over at the
+    step-10,000 evaluation on both seeds and served 98/0 and 100/0 (the preset 99/1 and 99/0),
+    and the seed-mean curve reached ddpg's plateau at 0.06 of ddpg's steps (the preset 0.21);
+    no preset has it until 5 seeds in both worlds have run."""
 
     # exploration
     noise: str = "gaussian"
