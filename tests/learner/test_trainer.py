@@ -149,29 +149,36 @@ def test_pretraining_runs_once_on_the_demonstrations_before_self_play(pool, tmp_
     assert again.agent.updates - updates_before == pytest.approx(20 * 0.5, abs=1)
 
 
-def test_clone_pretraining_moves_the_actor_towards_the_demonstrations_and_nothing_else(
-    pool, tmp_path
-):
+def _before_cloning(pool, tmp_path, **overrides):
+    """A resumed ``td3fd-crowd`` trainer with 100 cloning steps to do on two scripted
+    demonstrations, the networks its run starts from, and a batch to measure the cloning on."""
     from app.learner.ddpg import DDPGAgent
-    from app.learner.updates import clone_loss
 
     store_scripted_episode(pool, seed=1)
     store_scripted_episode(pool, seed=2)
     config = tiny_config(
-        "td3fd-crowd",
-        demo_pretrain_updates=100,
-        demo_pretrain_mode="clone",
-        actor_lr=1e-3,
-        actor_average_tau=0.01,
-        clone_anchor_weight=0.3,
-        eval_every=0,
-        checkpoint_every=20,
+        "td3fd-crowd", demo_pretrain_updates=100, actor_lr=1e-3, checkpoint_every=20, **overrides
     )
     run_id = pool.create_run("cluttered", "td3fd-crowd", config.to_dict())
     trainer = make_trainer(pool, run_id, "td3fd-crowd", config, 20, 0, tmp_path)
     trainer.resume()
-    fresh = DDPGAgent(config, seed=0)  # the networks the run starts from
-    batch = trainer.buffer.sample(256, config.per_beta0)
+    return trainer, DDPGAgent(config, seed=0), trainer.buffer.sample(256, config.per_beta0)
+
+
+def test_clone_pretraining_moves_the_actor_towards_the_demonstrations_and_nothing_else(
+    pool, tmp_path
+):
+    from app.learner.updates import clone_loss
+
+    trainer, fresh, batch = _before_cloning(
+        pool,
+        tmp_path,
+        demo_pretrain_mode="clone",
+        actor_average_tau=0.01,
+        clone_anchor_weight=0.3,
+        eval_every=0,
+    )
+    run_id = trainer.run_id
     with torch.no_grad():
         before = float(clone_loss(trainer.agent.actor, batch))
     assert trainer._pretrain_on_demos()
@@ -187,25 +194,12 @@ def test_clone_pretraining_moves_the_actor_towards_the_demonstrations_and_nothin
 
 
 def test_the_guide_is_cloned_apart_frozen_and_drives_until_the_actor_scores_as_well(pool, tmp_path):
-    from app.learner.ddpg import DDPGAgent
     from app.learner.updates import clone_loss
 
-    store_scripted_episode(pool, seed=1)
-    store_scripted_episode(pool, seed=2)
-    config = tiny_config(
-        "td3fd-crowd",
-        demo_pretrain_updates=100,
-        demo_pretrain_mode="guide",
-        actor_lr=1e-3,
-        eval_every=20,
-        eval_missions=2,
-        checkpoint_every=20,
+    trainer, fresh, batch = _before_cloning(
+        pool, tmp_path, demo_pretrain_mode="guide", eval_every=20, eval_missions=2
     )
-    run_id = pool.create_run("cluttered", "td3fd-crowd", config.to_dict())
-    trainer = make_trainer(pool, run_id, "td3fd-crowd", config, 20, 0, tmp_path)
-    trainer.resume()
-    fresh = DDPGAgent(config, seed=0)
-    batch = trainer.buffer.sample(256, config.per_beta0)
+    run_id, config = trainer.run_id, trainer.config
     with torch.no_grad():
         before = float(clone_loss(trainer.agent.guide, batch))
     assert trainer._pretrain_on_demos()
