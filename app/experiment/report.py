@@ -89,6 +89,14 @@ class RunRecord:
     evaluation of it, which measures what the round changed."""
     collapse: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
     """The :data:`COLLAPSE_METRICS` series."""
+    actor_reward: list[tuple[int, float]] | None = None
+    """With a guide (``demo_pretrain_mode='guide'``): the same window over the actor's own
+    missions; None where the actor drove every mission, so ``reward`` is its own."""
+
+    @property
+    def own_reward(self) -> list[tuple[int, float]]:
+        """The windowed reward of the missions the run's actor drove itself."""
+        return self.reward if self.actor_reward is None else self.actor_reward
 
 
 def split_unevaluated(runs: list[RunRecord]) -> tuple[list[RunRecord], list[RunRecord]]:
@@ -175,6 +183,21 @@ def _first(evals: list[dict], ok) -> dict | None:
 
 
 @dataclass
+class OwnMissions:
+    """The reach figures read again on the curve of the actor's own missions, for the
+    methods whose self-play a guide partly drove: their ``reward`` curve holds the guide's
+    drives, which can meet the ratio while the actor a user gets never drives (session 39)."""
+
+    steps_to_reach: dict[str, int | None]
+    ratios: dict[str, float | None]
+    steps_to_hold: dict[str, int | None]
+    hold_ratios: dict[str, float | None]
+    reach: dict[str, list[float]]
+    """Per method, per seed: steps to reach on its own curve (``inf`` for never)."""
+    ratio_intervals: dict[str, Interval | None]
+
+
+@dataclass
 class Summary:
     methods: list[str]
     plateau: float | None
@@ -205,6 +228,8 @@ class Summary:
     curve_min: dict[str, tuple[float, int] | None] = field(default_factory=dict)
     """Per method: the lowest point of its seed-mean reward curve and its step (the early
     collapse of the demonstration methods shows here)."""
+    own: OwnMissions | None = None
+    """The guided methods' figures on their actors' own missions (None without one)."""
 
 
 SEED_FIGURES = {
@@ -225,13 +250,19 @@ SEED_FIGURES = {
 """What is measured per seed, and so gets a median and an interval."""
 
 
+def _reach(curve: list[tuple[int, float]], grid, threshold: float | None, config) -> float:
+    """A seed's steps to reach ddpg's plateau on ``curve`` (``inf`` for never; NaN without a
+    plateau, when ddpg was not trained)."""
+    if threshold is None:
+        return math.nan
+    hit = first_step_reaching(band([curve], grid), threshold, config.reach_min_step)
+    return math.inf if hit is None else float(hit)
+
+
 def _seed_figures(run: RunRecord, grid: np.ndarray, threshold: float | None, config) -> dict:
     """One run's per-seed figures (``inf`` where it never got there, NaN where not measured)."""
     nan = math.nan
-    reach = nan  # no plateau (ddpg not trained): not measured
-    if threshold is not None:
-        hit = first_step_reaching(band([run.reward], grid), threshold, config.reach_min_step)
-        reach = math.inf if hit is None else float(hit)
+    reach = _reach(run.reward, grid, threshold, config)
     free = first_collision_free(run.evals)
     rewards = [v for _, v in run.reward]
     served, final = run.served or {}, run.final or {}
@@ -276,28 +307,12 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
         plateau = float(np.nanmax(ddpg.mean))
         span = plateau - float(np.nanmin(ddpg.mean))
         threshold = plateau - config.reach_tolerance * span
-    steps_to_reach = {
-        m: None
-        if threshold is None
-        else first_step_reaching(bands[m]["reward"], threshold, config.reach_min_step)
-        for m in methods
-    }
-    steps_to_hold = {
-        m: None
-        if threshold is None
-        else first_step_holding(bands[m]["reward"], threshold, config.reach_min_step)
-        for m in methods
-    }
+
+    def reached(find) -> dict[str, int | None]:
+        return _first_steps(find, {m: bands[m]["reward"] for m in methods}, threshold, config)
+
+    steps_to_reach, steps_to_hold = reached(first_step_reaching), reached(first_step_holding)
     base = steps_to_reach.get(BASELINE)
-
-    def per_baseline(steps: dict[str, int | None]) -> dict[str, float | None]:
-        """Each method's steps divided by ddpg's steps to reach (None where either is)."""
-        return {
-            m: steps[m] / base if base and steps[m] is not None else None
-            for m in methods
-            if m != BASELINE
-        }
-
     by_method = {
         m: sorted((r for r in runs if r.method == m), key=lambda r: r.seed) for m in methods
     }
@@ -306,9 +321,9 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
         plateau=plateau,
         threshold=threshold,
         steps_to_reach=steps_to_reach,
-        ratios=per_baseline(steps_to_reach),
+        ratios=_per_baseline(steps_to_reach, base),
         steps_to_hold=steps_to_hold,
-        hold_ratios=per_baseline(steps_to_hold),
+        hold_ratios=_per_baseline(steps_to_hold, base),
         collision_free={
             m: [first_collision_free(r.evals) for r in rs] for m, rs in by_method.items()
         },
@@ -326,6 +341,48 @@ def summarize(runs: list[RunRecord], config: ReportConfig = ReportConfig()) -> S
             )
             for m, rs in by_method.items()
         },
+        own=_own_missions(by_method, grid, threshold, config, base),
+    )
+
+
+def _first_steps(find, curves: dict[str, Band], threshold, config) -> dict[str, int | None]:
+    """Per method: ``find`` (reaching or holding) on its curve, None without a plateau."""
+    return {
+        m: None if threshold is None else find(curve, threshold, config.reach_min_step)
+        for m, curve in curves.items()
+    }
+
+
+def _per_baseline(steps: dict[str, int | None], base: int | None) -> dict[str, float | None]:
+    """Each method's steps divided by ddpg's steps to reach (None where either is)."""
+    return {
+        m: steps[m] / base if base and steps[m] is not None else None
+        for m in steps
+        if m != BASELINE
+    }
+
+
+def _own_missions(by_method, grid, threshold, config, base) -> OwnMissions | None:
+    """:class:`OwnMissions` for the guided methods (None where no run had a guide)."""
+    guided = [m for m, rs in by_method.items() if any(r.actor_reward is not None for r in rs)]
+    if not guided:
+        return None
+    curves = {m: band([r.own_reward for r in by_method[m]], grid) for m in guided}
+    reach = _first_steps(first_step_reaching, curves, threshold, config)
+    hold = _first_steps(first_step_holding, curves, threshold, config)
+    per_seed = {
+        m: [_reach(r.own_reward, grid, threshold, config) for r in by_method[m]] for m in guided
+    }
+    ddpg = _measured(
+        [_reach(r.reward, grid, threshold, config) for r in by_method.get(BASELINE, [])]
+    )
+    return OwnMissions(
+        steps_to_reach=reach,
+        ratios=_per_baseline(reach, base),
+        steps_to_hold=hold,
+        hold_ratios=_per_baseline(hold, base),
+        reach=per_seed,
+        ratio_intervals={m: ratio_interval(_measured(v), ddpg) for m, v in per_seed.items()},
     )
 
 

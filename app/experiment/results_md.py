@@ -8,7 +8,14 @@ import statistics
 from pathlib import Path
 
 from app.experiment.intervals import fmt as fmt_interval
-from app.experiment.report import BASELINE, SEED_FIGURES, ReportConfig, RunRecord, Summary
+from app.experiment.report import (
+    BASELINE,
+    SEED_FIGURES,
+    OwnMissions,
+    ReportConfig,
+    RunRecord,
+    Summary,
+)
 
 TARGET_RATIO = 0.2
 TARGET_STEPS = 25_000
@@ -176,6 +183,14 @@ def _across_seeds(
             f"| median steps to reach over ddpg's (target <= {TARGET_RATIO}, upper end <= "
             f"{TARGET_RATIO_HIGH}) | " + " | ".join(ratio_cells) + " |"
         )
+    if BASELINE in methods and summary.own is not None:
+        own = summary.own.ratio_intervals
+        cells = [fmt_interval(own[m], 2) if m in own else "-" for m in methods]
+        lines.append(
+            "| the same, on the curve of the actor's own missions (guided methods) | "
+            + " | ".join(cells)
+            + " |"
+        )
     minima = [
         "n/a" if summary.curve_min.get(m) is None
         else f"{summary.curve_min[m][0]:.2f} at step {summary.curve_min[m][1]:,}"
@@ -184,6 +199,39 @@ def _across_seeds(
     lines.append("| lowest point of the seed-mean reward curve | " + " | ".join(minima) + " |")
     lines += ["", *_served_targets(world, summary, methods, planned_seeds)]
     return lines
+
+
+def _own_rows(row, own: OwnMissions, methods: list[str]) -> None:
+    """The headline's reach rows again for the guided methods, on their actors' own missions:
+    the ratio counts there, since the guide's drives are not the actor a user gets."""
+    guided = own.steps_to_reach
+
+    def cells(values: dict, digits: int) -> list[str]:
+        return [_fmt(values[m], digits) if m in guided else "-" for m in methods]
+
+    def meets(ratios: dict) -> str:
+        return ", ".join(
+            f"{m}: {'yes' if r is not None and r <= TARGET_RATIO else 'no'}"
+            for m, r in ratios.items()
+        )
+
+    row(
+        "steps to reach it on the curve of the actor's own missions (a guide drove the rest)",
+        cells(own.steps_to_reach, 1),
+    )
+    row(
+        "ratio of the actor's own steps to reach to ddpg's",
+        cells(own.ratios, 2),
+        f"<= {TARGET_RATIO}",
+        meets(own.ratios),
+    )
+    row("steps after which the actor's own curve holds ddpg's plateau", cells(own.steps_to_hold, 1))
+    row(
+        "ratio of the actor's own steps to hold to ddpg's steps to reach",
+        cells(own.hold_ratios, 2),
+        f"(stricter; <= {TARGET_RATIO})",
+        meets(own.hold_ratios),
+    )
 
 
 def _served_targets(
@@ -319,6 +367,8 @@ def render(
             f"(stricter; <= {TARGET_RATIO})",
             verdict(at_most(summary.hold_ratios, TARGET_RATIO)),
         )
+        if summary.own is not None:
+            _own_rows(row, summary.own, methods)
     free = summary.collision_free
 
     def median_of(found_by_seed: dict[str, list], method: str, key: str):

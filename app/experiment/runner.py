@@ -415,7 +415,8 @@ def _record(pool: Pool, job: Job) -> RunRecord:
     """One run's curves, evaluations and served checkpoint, read back from ``pool``."""
     run = pool.get_run(job.run_id)
     started = dt.datetime.fromisoformat(run["created_at"])
-    names = ["reward_mean", "q_mean", "demo_fraction", *COLLAPSE_METRICS]
+    names = ["reward_mean", "actor_reward_mean", "guide_drives", "q_mean", "demo_fraction"]
+    names += COLLAPSE_METRICS
     series = pool.metrics(job.run_id, names)
     evals, served, final = [], None, None
     checkpoints = pool.checkpoints(job.run_id)
@@ -435,6 +436,7 @@ def _record(pool: Pool, job: Job) -> RunRecord:
         seed=job.seed,
         run_id=job.run_id,
         reward=series.get("reward_mean", []),
+        actor_reward=series.get("actor_reward_mean", []) if "guide_drives" in series else None,
         q=series.get("q_mean", []),
         evals=evals,
         status=run["status"],

@@ -181,6 +181,13 @@ class Trainer:
         self.update_credit = 0.0
         self.demo_watermark = 0
         self.rewards: deque[float] = deque(maxlen=config.reward_window)
+        self.actor_rewards: deque[float] | None = (
+            deque(maxlen=config.reward_window) if config.demo_pretrain_mode == "guide" else None
+        )
+        """With a guide: the same window over the actor's own missions only (metric
+        ``actor_reward_mean``), since ``reward_mean`` also holds the guide's drives and a
+        ratio read on it can be met by a driver that is never served (session 39). A resume
+        starts it empty: the pool's rows do not say who drove them."""
         self.episode: _Episode | None = None
         self.stop_requested = False
         self.last_checkpoint_step = -1
@@ -380,6 +387,8 @@ class Trainer:
             episode_ids=np.array([-self.episodes]),  # never a pool id: those are > 0
         )
         self.rewards.append(float(reward))
+        if self.actor_rewards is not None and not ep.guided:
+            self.actor_rewards.append(float(reward))
         ep.total += reward
         if self.config.hindsight_goals:
             terms = info["reward_components"]
@@ -574,6 +583,8 @@ class Trainer:
         }
         if self.rewards:
             values["reward_mean"] = float(np.mean(self.rewards))
+        if self.actor_rewards:
+            values["actor_reward_mean"] = float(np.mean(self.actor_rewards))
         values.update(window.means())
         if window.returns:
             values["episode_return"] = float(np.mean(window.returns))

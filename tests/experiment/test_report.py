@@ -185,6 +185,44 @@ def test_a_variant_gets_its_own_column_ratio_and_curve(tmp_path):
     assert "| fd-pretrain | 2 | 22 | 2,500 |" in text
 
 
+def test_a_guided_method_is_also_read_on_its_actors_own_missions(tmp_path):
+    """A guide's drives lift the training curve early; the ratio is read again on the curve
+    of the actor's own missions, which here reaches ddpg's plateau only after 7,500 steps."""
+    guided = [
+        RunRecord(
+            "guidehalf", seed, 30 + seed, ramp(1_500, 7.0), ramp(1_500, 30.0), evals(5_000),
+            actor_reward=ramp(9_000, 6.0)[2:],  # none before the actor's first own window
+        )
+        for seed in range(3)
+    ]  # fmt: skip
+    data = runs() + guided
+    s = summarize(data)
+    assert s.ratios["guidehalf"] < 0.2  # the curve with the guide's drives
+    own = s.own
+    assert set(own.steps_to_reach) == {"guidehalf"} and "ddpgfd" not in own.ratios
+    assert 7_500 <= own.steps_to_reach["guidehalf"] <= 9_000  # 4.5 at 7,773
+    assert own.ratios["guidehalf"] == pytest.approx(
+        own.steps_to_reach["guidehalf"] / s.steps_to_reach["ddpg"]
+    )
+    assert own.ratios["guidehalf"] > 0.5 and own.hold_ratios["guidehalf"] > 0.5
+    assert own.reach["guidehalf"] == [own.steps_to_reach["guidehalf"]] * 3
+    assert own.ratio_intervals["guidehalf"].median == pytest.approx(own.ratios["guidehalf"])
+    text = render(
+        world="cluttered", mode="quick", command="c", machine="m", measured="now", demos=1,
+        summary=s, runs=data, figures=[], report=ReportConfig(),
+    )  # fmt: skip
+    own_ratio = "| ratio of the actor's own steps to reach to ddpg's | - | - | 0.55 | <= 0.2 |"
+    assert own_ratio + " guidehalf: no |" in text
+    assert "| ratio of steps to ddpg's | 1 | 0.18 | 0.08 |" in text  # the guide's drives in
+    assert "own missions (guided methods) | - | - | 0.55 (0.55 to 0.55) |" in text
+    assert summarize(runs()).own is None  # no guide, no extra rows
+    plain = render(
+        world="cluttered", mode="quick", command="c", machine="m", measured="now", demos=1,
+        summary=summarize(runs()), runs=runs(), figures=[], report=ReportConfig(),
+    )  # fmt: skip
+    assert "actor's own missions" not in plain
+
+
 def test_per_seed_table_names_the_missions_that_collided():
     from app.experiment.report import ReportConfig
 

@@ -194,6 +194,7 @@ def test_clone_pretraining_moves_the_actor_towards_the_demonstrations_and_nothin
 
 
 def test_the_guide_is_cloned_apart_frozen_and_drives_until_the_actor_scores_as_well(pool, tmp_path):
+    from app.learner.trainer import _Window
     from app.learner.updates import clone_loss
 
     trainer, fresh, batch = _before_cloning(
@@ -221,9 +222,20 @@ def test_the_guide_is_cloned_apart_frozen_and_drives_until_the_actor_scores_as_w
     trainer.env = NavEnv("cluttered", SHORT_ENV)
     try:
         trainer._env_step()
+        assert driven == [1]  # the guide chose the step's action
+        assert len(trainer.rewards) == 1 and not trainer.actor_rewards
+        trainer._report(_Window(started=0.0), now=1.0)
+        assert "actor_reward_mean" not in pool.metrics(run_id)  # no own mission yet
+        trainer.episode, trainer.guide_drives = None, False
+        trainer._env_step()  # the actor's own mission
+        assert driven == [1] and len(trainer.rewards) == 2
+        assert list(trainer.actor_rewards) == [trainer.rewards[-1]]
+        trainer._report(_Window(started=0.0), now=1.0)
+        (_, own), = pool.metrics(run_id)["actor_reward_mean"]
+        assert own == pytest.approx(trainer.rewards[-1])
     finally:
         trainer.env.close()
-    assert driven == [1]  # the guide chose the step's action
+    trainer.guide_drives = True
 
     better = {**trainer.guide_eval, "arrivals": 2, "collisions": 0, "mean_return": 1e9}
     trainer._choose_driver(better)
