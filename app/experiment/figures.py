@@ -51,10 +51,15 @@ def write_figures(world: str, summary: Summary, runs: list[RunRecord], out: Path
 
 def _curve(world: str, summary: Summary, key: str, ylabel: str, out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4))
-    for m, (color, label) in _styles(summary.methods).items():
+    styles = _styles(summary.methods)
+    for m, (color, label) in styles.items():
         b = summary.bands[m][key]
         ax.plot(b.steps, b.mean, color=color, label=label)
         ax.fill_between(b.steps, b.low, b.high, color=color, alpha=0.2, linewidth=0)
+    if key == "reward" and summary.own is not None:  # a guide drove the rest of its missions
+        for m, b in summary.own.bands.items():
+            color, label = styles[m]
+            ax.plot(b.steps, b.mean, color=color, ls="--", label=f"{label}: actor's own missions")
     if key == "reward" and summary.threshold is not None:
         ax.axhline(
             summary.threshold, color="grey", ls="--", lw=1, label="ddpg plateau (reach level)"

@@ -195,6 +195,8 @@ class OwnMissions:
     reach: dict[str, list[float]]
     """Per method, per seed: steps to reach on its own curve (``inf`` for never)."""
     ratio_intervals: dict[str, Interval | None]
+    bands: dict[str, Band]
+    """Per method: the seed mean and spread of its actor's own curve (drawn dashed)."""
 
 
 @dataclass
@@ -383,6 +385,7 @@ def _own_missions(by_method, grid, threshold, config, base) -> OwnMissions | Non
         hold_ratios=_per_baseline(hold, base),
         reach=per_seed,
         ratio_intervals={m: ratio_interval(_measured(v), ddpg) for m, v in per_seed.items()},
+        bands=curves,
     )
 
 

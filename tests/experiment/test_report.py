@@ -215,6 +215,9 @@ def test_a_guided_method_is_also_read_on_its_actors_own_missions(tmp_path):
     assert own_ratio + " guidehalf: no |" in text
     assert "| ratio of steps to ddpg's | 1 | 0.18 | 0.08 |" in text  # the guide's drives in
     assert "own missions (guided methods) | - | - | 0.55 (0.55 to 0.55) |" in text
+    assert [p.name for p in write_figures("cluttered", s, data, tmp_path)][
+        0
+    ] == "cluttered_reward.png"
     assert summarize(runs()).own is None  # no guide, no extra rows
     plain = render(
         world="cluttered", mode="quick", command="c", machine="m", measured="now", demos=1,
