@@ -231,7 +231,7 @@ def test_the_guide_is_cloned_apart_frozen_and_drives_until_the_actor_scores_as_w
         assert driven == [1] and len(trainer.rewards) == 2
         assert list(trainer.actor_rewards) == [trainer.rewards[-1]]
         trainer._report(_Window(started=0.0), now=1.0)
-        (_, own), = pool.metrics(run_id)["actor_reward_mean"]
+        [(_, own)] = pool.metrics(run_id)["actor_reward_mean"]
         assert own == pytest.approx(trainer.rewards[-1])
     finally:
         trainer.env.close()
