@@ -291,7 +291,7 @@ def find_or_create_runs(
                 full["experiment"] = config.tag_for(method)
                 full["method"] = method.name
                 full["commit"] = source_commit()  # the code this run trains with
-                run_id = pool.create_run(config.world, method.preset, full)
+                run_id = pool.create_run(config.world, method.preset, full, status="queued")
             else:
                 _check_same_variant(found, method)
                 run_id = found["id"]

@@ -48,7 +48,10 @@ OUTCOMES = ("arrived", "collided", "timeout", "aborted", "truncated")
 filled (steps lost in storage), and its last stored step is flagged truncated."""
 KEY_MAX = 32
 """Longest episode key (the server's writer uses 32 hex digits)."""
-RUN_STATUSES = ("starting", "running", "finished", "stopped", "failed")
+RUN_STATUSES = ("queued", "starting", "running", "finished", "stopped", "failed")
+"""``queued``: made ahead of its learner (``navcoach experiment`` makes all its runs first and
+starts them a few at a time), so a server starting on the pool leaves it alone instead of
+failing it for a missing heartbeat; the learner sets ``running`` when it starts."""
 MODERATION_TARGETS = ("player", "episode")
 """What an operator can exclude from training (and restore)."""
 MODERATION_ACTIONS = ("exclude", "restore")

@@ -14,13 +14,15 @@ from app.storage.records import DemoUsage, PoolError
 
 
 class RunRecords(PoolBase):
-    def create_run(self, world: str, preset: str, config: dict) -> int:
+    def create_run(self, world: str, preset: str, config: dict, *, status: str = "starting") -> int:
+        """A new run: ``starting`` when its learner is being started now, ``queued`` when it is
+        made ahead of its learner (no heartbeat is due until the learner runs)."""
         stamp = now()
         values = {
             "world": self._world(world),
             "preset": validation.text("preset", preset, max_len=max_len(RUNS.c.preset)),
             "config": validation.json_object("config", config, optional=False),
-            "status": "starting",
+            "status": validation.choice("status", status, ("queued", "starting")),
             "step": 0,
             "created_at": stamp,
             "heartbeat_at": stamp,

@@ -192,11 +192,11 @@ def test_train_seeds_trains_only_those_and_the_page_command_leaves_them_out(tmp_
         assert sorted(started) == [1, 3]
         statuses = {r["config"]["seed"]: r["status"] for r in pool.list_runs()}
         assert statuses == {
-            0: "starting",
+            0: "queued",
             1: "finished",
-            2: "starting",
+            2: "queued",
             3: "finished",
-            4: "starting",
+            4: "queued",
         }
     finally:
         pool.close()
@@ -241,6 +241,7 @@ def test_a_crowd_experiment_shares_the_baseline_but_not_the_demonstration_runs(t
         assert second["ddpg", seed] == first["ddpg", seed]  # no demonstrations: one baseline
         assert second["td3fd", seed] != first["td3fd", seed]  # learns from other drivers
     assert len(set(second.values()) - set(first.values())) == 4  # td3fd and td3-solo, 2 seeds
+    assert {r["status"] for r in pool.list_runs()} == {"queued"}  # no learner started yet
     runs = {r["id"]: r["config"]["experiment"] for r in pool.list_runs()}
     assert runs[second["td3-solo", 0]] == scripted.tag  # without demonstrations, as ddpg
     assert runs[second["td3fd", 0]] == crowd.tag
@@ -285,7 +286,7 @@ def test_the_baseline_is_borrowed_from_another_pool(tmp_path, capsys):
     records = collect(crowd_pool, jobs, base)
     assert [(r.method, r.status) for r in records if r.method == "ddpg"] == [
         ("ddpg", "finished"),
-        ("ddpg", "starting"),
+        ("ddpg", "queued"),
     ]
     # a third seed the other pool never ran
     with pytest.raises(ValueError, match="has no ddpg seed 2 run of this experiment"):

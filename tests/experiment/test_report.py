@@ -469,7 +469,7 @@ def test_a_run_stopped_before_its_first_evaluation_is_left_out_not_counted_as_ne
     though nothing of it was measured. A failed or finished run stays in, measured as it is."""
     data = runs()
     stopped = RunRecord("ddpgfd", 3, 13, ramp(3_000, 6.0, last=1_000), [], [], status="stopped")
-    unstarted = RunRecord("ddpgfd", 4, 14, [], [], [], status="starting")
+    unstarted = RunRecord("ddpgfd", 4, 14, [], [], [], status="queued")
     failed = RunRecord("ddpg", 3, 3, ramp(15_000, 5.0, last=1_000), [], [], status="failed")
     measured, unevaluated = split_unevaluated([*data, stopped, unstarted, failed])
     assert unevaluated == [stopped, unstarted]

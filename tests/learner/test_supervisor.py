@@ -15,6 +15,7 @@ import sys
 import pytest
 
 from app.learner.supervisor import RunNotActive, RunRequest, Supervisor, SupervisorConfig
+from app.storage.records import PoolError
 from tests.server.operate_support import OPERATOR, running_app, settings_for, wait_for
 
 STAND_IN = """
@@ -171,6 +172,18 @@ def test_runs_of_other_hosts_fail_only_when_their_heartbeat_is_stale(pool, tmp_p
     Supervisor(pool, settings, SupervisorConfig(stale_after_s=0)).recover()
     run = pool.get_run(run_id)
     assert run["status"] == "failed" and "elsewhere" in run["message"]
+
+
+def test_a_queued_run_is_left_alone_by_a_starting_server(pool, tmp_path):
+    """An experiment makes its runs ahead of their learners; a dashboard started on its pool
+    meanwhile must not fail them for the heartbeat they do not owe yet."""
+    queued = pool.create_run("cluttered", "ddpg", {}, status="queued")
+    stale = pool.create_run("cluttered", "ddpg", {})  # 'starting' and silent: its learner died
+    Supervisor(pool, settings_for(tmp_path, pool.url), SupervisorConfig(stale_after_s=0)).recover()
+    assert pool.get_run(queued)["status"] == "queued"
+    assert pool.get_run(stale)["status"] == "failed"
+    with pytest.raises(PoolError, match="status"):
+        pool.create_run("cluttered", "ddpg", {}, status="finished")
 
 
 def test_killed_learner_through_the_api_while_the_server_keeps_serving(tmp_path, db_url):
