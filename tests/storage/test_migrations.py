@@ -217,3 +217,50 @@ def test_the_progress_factor_migration_recomputes_the_old_quality_records(db_url
         assert pool.episode_scores([1]) == {1: 0.0}
     finally:
         pool.close()
+
+
+def test_the_queued_status_migration_keeps_runs_and_their_children(db_url):
+    """The status constraint is rebuilt on a pool whose runs have checkpoints and metrics
+    (on SQLite the table is copied with rows pointing at it), and 'queued' is allowed after."""
+    from sqlalchemy import text
+
+    engine = make_engine(db_url)
+    try:
+        migrate.upgrade(engine, "8f3a6c2d9e41")
+        with engine.begin() as conn:
+            conn.execute(
+                text(
+                    "INSERT INTO training_runs (world, preset, config, status, step, created_at, "
+                    "heartbeat_at) VALUES ('cluttered', 'ddpg', '{}', 'finished', 100, "
+                    "CURRENT_TIMESTAMP, CURRENT_TIMESTAMP)"
+                )
+            )
+            run_id = conn.execute(text("SELECT id FROM training_runs")).scalar()
+            conn.execute(
+                text(
+                    "INSERT INTO checkpoints (run_id, step, path, created_at) VALUES "
+                    "(:run, 100, 'run-1/step-100.pt', CURRENT_TIMESTAMP)"
+                ),
+                {"run": run_id},
+            )
+            conn.execute(
+                text(
+                    "INSERT INTO metrics (run_id, step, name, value) VALUES (:run, 100, 'q', 0.5)"
+                ),
+                {"run": run_id},
+            )
+        assert migrate.upgrade(engine) == migrate.head_revision()
+        assert migrate.pending_diff(engine) == []
+    finally:
+        engine.dispose()
+    pool = Pool(db_url, worlds=("cluttered",))
+    try:
+        assert pool.get_run(run_id)["status"] == "finished"
+        assert pool.metrics(run_id, ["q"]) == {"q": [(100, 0.5)]}
+        assert len(pool.checkpoints(run_id)) == 1
+        assert (
+            pool.get_run(pool.create_run("cluttered", "ddpg", {}, status="queued"))["status"]
+            == "queued"
+        )
+    finally:
+        pool.close()
