@@ -216,7 +216,8 @@ def _own_rows(row, own: OwnMissions, methods: list[str]) -> None:
         )
 
     row(
-        "steps to reach it on the curve of the actor's own missions (a guide drove the rest)",
+        "steps to reach it on the curve of the actor's own missions (its steps in the same "
+        "4000-step windows; a guide drove the rest)",
         cells(own.steps_to_reach, 1),
     )
     row(

@@ -181,12 +181,15 @@ class Trainer:
         self.update_credit = 0.0
         self.demo_watermark = 0
         self.rewards: deque[float] = deque(maxlen=config.reward_window)
-        self.actor_rewards: deque[float] | None = (
-            deque(maxlen=config.reward_window) if config.demo_pretrain_mode == "guide" else None
+        self.actor_rewards: deque[tuple[int, float]] | None = (
+            deque() if config.demo_pretrain_mode == "guide" else None
         )
-        """With a guide: the same window over the actor's own missions only (metric
-        ``actor_reward_mean``), since ``reward_mean`` also holds the guide's drives and a
-        ratio read on it can be met by a driver that is never served (session 39). A resume
+        """With a guide: (step, reward) of the actor's own missions in the last
+        ``reward_window`` environment steps (metric ``actor_reward_mean``), since
+        ``reward_mean`` also holds the guide's drives and a ratio read on it can be met by a
+        driver that is never served (session 39). It spans the same steps as ``rewards``, not
+        the same count: ``reward_window`` own rows would reach back twice as far while the
+        guide drives half the missions, and the curve would lag the training curve. A resume
         starts it empty: the pool's rows do not say who drove them."""
         self.episode: _Episode | None = None
         self.stop_requested = False
@@ -388,7 +391,10 @@ class Trainer:
         )
         self.rewards.append(float(reward))
         if self.actor_rewards is not None and not ep.guided:
-            self.actor_rewards.append(float(reward))
+            self.actor_rewards.append((self.env_steps, float(reward)))
+        if self.actor_rewards:
+            while self.actor_rewards[0][0] <= self.env_steps - self.config.reward_window:
+                self.actor_rewards.popleft()
         ep.total += reward
         if self.config.hindsight_goals:
             terms = info["reward_components"]
@@ -584,7 +590,7 @@ class Trainer:
         if self.rewards:
             values["reward_mean"] = float(np.mean(self.rewards))
         if self.actor_rewards:
-            values["actor_reward_mean"] = float(np.mean(self.actor_rewards))
+            values["actor_reward_mean"] = float(np.mean([r for _, r in self.actor_rewards]))
         values.update(window.means())
         if window.returns:
             values["episode_return"] = float(np.mean(window.returns))

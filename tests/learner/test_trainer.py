@@ -229,10 +229,14 @@ def test_the_guide_is_cloned_apart_frozen_and_drives_until_the_actor_scores_as_w
         trainer.episode, trainer.guide_drives = None, False
         trainer._env_step()  # the actor's own mission
         assert driven == [1] and len(trainer.rewards) == 2
-        assert list(trainer.actor_rewards) == [trainer.rewards[-1]]
+        assert [r for _, r in trainer.actor_rewards] == [trainer.rewards[-1]]
         trainer._report(_Window(started=0.0), now=1.0)
         [(_, own)] = pool.metrics(run_id)["actor_reward_mean"]
         assert own == pytest.approx(trainer.rewards[-1])
+        # the own window spans the training window's steps, not its count of rows
+        trainer.env_steps += config.reward_window
+        trainer._env_step()
+        assert [r for _, r in trainer.actor_rewards] == [trainer.rewards[-1]]
     finally:
         trainer.env.close()
     trainer.guide_drives = True
